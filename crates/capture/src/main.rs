@@ -1,0 +1,40 @@
+//! `travatar-capture`: plans light-stage captures and turns environment maps
+//! into light vectors. The command lines are fixed in DESIGN.md: scripts call
+//! them.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Plans light-stage captures and prepares lighting for travatar avatars.
+#[derive(Parser)]
+#[command(name = "travatar-capture", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Light vector of an environment map: per light, per channel, the
+    /// solid-angle-weighted mean radiance of the light's cell, as JSON.
+    Lights(cmd::lights::LightsArgs),
+    /// A capture schedule of group-light frames, as JSON Lines, for a stage
+    /// controller to play.
+    Plan(cmd::plan::PlanArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Lights(args) => cmd::lights::run(args),
+        Command::Plan(args) => cmd::plan::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Multiface's KRT camera files (read and write).

@@ -1,0 +1,1 @@
+//! Generator of the paper's light stage.
