@@ -1,1 +1,39 @@
-fn main() {}
+//! `cargo xtask`: set-up and the project's top-level jobs.
+//!
+//! - `cargo xtask test [ARGS...]`: checks for what the test suite needs,
+//!   installs what is missing where it can (Debian packages as root; the ONNX
+//!   Runtime library from PyPI's `onnxruntime` wheel into `target/onnxruntime/`),
+//!   says exactly what to install where it cannot, then runs the whole suite
+//!   (`cargo test --workspace ARGS...`).
+//! - `cargo xtask demo [--out DIR]`: the main job on the shipped default.
+
+mod demo;
+mod setup;
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let result = match args.first().map(String::as_str) {
+        Some("test") => setup::test(&args[1..]),
+        Some("demo") => demo::run(&args[1..]),
+        Some("setup") => setup::install().map(|_| ()),
+        _ => {
+            eprintln!(
+                "usage: cargo xtask <command>\n\n\
+                 commands:\n  \
+                 test [ARGS...]   install what the tests need, then cargo test --workspace ARGS...\n  \
+                 demo [--out DIR] the main job on the shipped default (pictures under target/demo/)\n  \
+                 setup            only install what the tests need"
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
