@@ -1,10 +1,97 @@
-//! `travatar-capture plan` (placeholder until implemented).
+//! `travatar-capture plan --rig RIG.json --frames N [--group 7] [--base 0.05]
+//! [--seed S] --out SCHEDULE.jsonl`: a capture schedule of group-light frames
+//! (the paper's protocol, see `travatar_core::pattern::schedule`), written
+//! atomically as JSON Lines.
+
+use anyhow::Context;
+use std::path::PathBuf;
+use travatar_core::pattern::{self, CAPTURE_FPS, Neighbours, PlanParams, Planner};
+use travatar_core::rig::Rig;
+
+/// Frames from which generation shows a progress bar (normal captures are
+/// ~10k frames and take milliseconds).
+const PROGRESS_FROM: usize = 50_000;
 
 /// Arguments of `travatar-capture plan`.
 #[derive(clap::Args)]
-pub struct PlanArgs {}
+pub struct PlanArgs {
+    /// The rig (rig.json): its lights, in order, are the light vector.
+    #[arg(long, value_name = "RIG.json")]
+    pub rig: PathBuf,
+    /// Number of frames to plan (at 20 fps; the paper captures 10200).
+    #[arg(long, value_name = "N")]
+    pub frames: usize,
+    /// Lights per group frame: a centre and its nearest neighbours at full power.
+    #[arg(long, value_name = "K", default_value_t = pattern::DEFAULT_GROUP)]
+    pub group: usize,
+    /// Intensity in [0, 1] of every light outside the group.
+    #[arg(long, value_name = "B", default_value_t = pattern::DEFAULT_BASE)]
+    pub base: f32,
+    /// Seed of the (shuffled, every-light-once-per-cycle) order of group centres.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    /// Output schedule, JSON Lines (one frame a line).
+    #[arg(long, value_name = "SCHEDULE.jsonl")]
+    pub out: PathBuf,
+}
+
+/// A core error as one message: its `Display` already names the file and the
+/// operating system's reason, which `{:#}` would otherwise print twice.
+fn plain(e: travatar_core::Error) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
 
 /// Runs `travatar-capture plan`.
-pub fn run(_args: PlanArgs) -> anyhow::Result<()> {
-    anyhow::bail!("plan is being implemented")
+pub fn run(args: PlanArgs) -> anyhow::Result<()> {
+    let rig = Rig::load(&args.rig)
+        .map_err(plain)
+        .context("cannot read the rig")?;
+    let neighbours = Neighbours::new(&rig)
+        .map_err(plain)
+        .with_context(|| format!("rig {}", args.rig.display()))?;
+    let params = PlanParams {
+        frames: args.frames,
+        group: args.group,
+        base: args.base,
+        seed: args.seed,
+        full_every: None,
+    };
+    let planner = Planner::new(&neighbours, params)
+        .map_err(plain)
+        .context("cannot plan the capture")?;
+    let bar = if args.frames >= PROGRESS_FROM {
+        let bar = indicatif::ProgressBar::new(args.frames as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("planning {bar:40} {pos}/{len} frames ({eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(bar)
+    } else {
+        None
+    };
+    let mut out = Vec::new();
+    for frame in planner {
+        frame.write_line(&mut out).map_err(plain)?;
+        if let Some(bar) = &bar
+            && frame.frame % 1024 == 0
+        {
+            bar.set_position(frame.frame);
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    travatar_core::io::write_atomic(&args.out, &out).map_err(plain)?;
+    let n = rig.n_lights();
+    eprintln!(
+        "plan: {} frames ({:.2} s at {CAPTURE_FPS} fps), {} of {n} lights per group, base {}, seed {}, {:.2} cycles of centres -> {}",
+        args.frames,
+        args.frames as f64 / CAPTURE_FPS,
+        args.group,
+        args.base,
+        args.seed,
+        args.frames as f64 / n as f64,
+        args.out.display()
+    );
+    Ok(())
 }
