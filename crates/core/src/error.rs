@@ -15,8 +15,8 @@ pub enum Error {
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating system's error.
-        #[source]
+        /// The operating system's error (printed in the message, so not
+        /// chained as a source: `{:#}` would print it twice).
         source: std::io::Error,
     },
     /// A file was read but its content is wrong.

@@ -35,19 +35,11 @@ pub struct PlanArgs {
     pub out: PathBuf,
 }
 
-/// A core error as one message: its `Display` already names the file and the
-/// operating system's reason, which `{:#}` would otherwise print twice.
-fn plain(e: travatar_core::Error) -> anyhow::Error {
-    anyhow::anyhow!("{e}")
-}
-
 /// Runs `travatar-capture plan`.
 pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     let rig = Rig::load(&args.rig)
-        .map_err(plain)
         .context("cannot read the rig")?;
     let neighbours = Neighbours::new(&rig)
-        .map_err(plain)
         .with_context(|| format!("rig {}", args.rig.display()))?;
     let params = PlanParams {
         frames: args.frames,
@@ -57,7 +49,6 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
         full_every: None,
     };
     let planner = Planner::new(&neighbours, params)
-        .map_err(plain)
         .context("cannot plan the capture")?;
     let bar = if args.frames >= PROGRESS_FROM {
         let bar = indicatif::ProgressBar::new(args.frames as u64);
@@ -71,7 +62,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     };
     let mut out = Vec::new();
     for frame in planner {
-        frame.write_line(&mut out).map_err(plain)?;
+        frame.write_line(&mut out)?;
         if let Some(bar) = &bar
             && frame.frame % 1024 == 0
         {
@@ -81,7 +72,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    travatar_core::io::write_atomic(&args.out, &out).map_err(plain)?;
+    travatar_core::io::write_atomic(&args.out, &out)?;
     let n = rig.n_lights();
     eprintln!(
         "plan: {} frames ({:.2} s at {CAPTURE_FPS} fps), {} of {n} lights per group, base {}, seed {}, {:.2} cycles of centres -> {}",
