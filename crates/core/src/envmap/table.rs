@@ -202,9 +202,9 @@ impl CellTable {
             g: vec![0.0; self.n_lights],
             b: vec![0.0; self.n_lights],
         };
-        for k in 0..self.n_lights {
+        for (k, acc) in acc.iter().enumerate() {
             let (mean, scale) = if self.solid_angle[k] > 0.0 {
-                (acc[k], gain / self.solid_angle[k])
+                (*acc, gain / self.solid_angle[k])
             } else {
                 let cell = self.empty.iter().find(|e| e.light == k).expect("empty cells are listed");
                 let p = 3 * (cell.pixel.1 * self.width + cell.pixel.0);
@@ -339,9 +339,9 @@ mod tests {
     fn sum_rgb_matches_naive() {
         let px: Vec<f32> = (0..3 * 23).map(|k| k as f32 * 0.5).collect();
         let s = sum_rgb(&px);
-        for c in 0..3 {
+        for (c, sum) in s.iter().enumerate() {
             let naive: f32 = px.iter().skip(c).step_by(3).sum();
-            assert!((s[c] - naive).abs() < 1e-3);
+            assert!((sum - naive).abs() < 1e-3);
         }
     }
 }
