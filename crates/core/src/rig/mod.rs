@@ -84,26 +84,65 @@ impl Camera {
         DVec3::from(self.r[2])
     }
 
+    /// Projects a world point (mm) to pixel coordinates with `K` and the
+    /// OpenCV distortion `[k1, k2, p1, p2, k3]`; `None` when the point is not
+    /// in front of the camera. Pixel centres are at integer coordinates
+    /// (OpenCV), so the image spans `[-0.5, w - 0.5] x [-0.5, h - 0.5]`.
+    pub fn project(&self, x_world: DVec3) -> Option<glam::DVec2> {
+        let p = self.rotation() * x_world + DVec3::from(self.t);
+        if p.z <= 0.0 {
+            return None;
+        }
+        let (x, y) = (p.x / p.z, p.y / p.z);
+        let [k1, k2, p1, p2, k3] = self.dist;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let k = &self.k;
+        Some(glam::DVec2::new(
+            k[0][0] * xd + k[0][1] * yd + k[0][2],
+            k[1][1] * yd + k[1][2],
+        ))
+    }
+
     fn validate(&self, i: usize) -> std::result::Result<(), String> {
         let at = format!("cameras[{i}] ({:?})", self.name);
         if self.name.is_empty() {
             return Err(format!("cameras[{i}]: empty name"));
         }
         if self.width == 0 || self.height == 0 {
-            return Err(format!("{at}: width and height must be positive, got {}x{}", self.width, self.height));
+            return Err(format!(
+                "{at}: width and height must be positive, got {}x{}",
+                self.width, self.height
+            ));
         }
-        let all = self.k.iter().flatten().chain(&self.dist).chain(self.r.iter().flatten()).chain(&self.t);
+        let all = self
+            .k
+            .iter()
+            .flatten()
+            .chain(&self.dist)
+            .chain(self.r.iter().flatten())
+            .chain(&self.t);
         if all.clone().any(|v| !v.is_finite()) {
             return Err(format!("{at}: K, dist, R and t must be finite numbers"));
         }
         let k = &self.k;
         if !(k[0][0] > 0.0 && k[1][1] > 0.0) || k[1][0] != 0.0 || k[2] != [0.0, 0.0, 1.0] {
-            return Err(format!("{at}: K must be [[fx,s,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0, got {k:?}"));
+            return Err(format!(
+                "{at}: K must be [[fx,s,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0, got {k:?}"
+            ));
         }
         let r = self.rotation();
-        let err = (r.transpose() * r - glam::DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = (r.transpose() * r - glam::DMat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
         if err > 1e-6 || r.determinant() < 0.0 {
-            return Err(format!("{at}: R is not a rotation (|R^T R - I| = {err:.2e}, det = {:.6})", r.determinant()));
+            return Err(format!(
+                "{at}: R is not a rotation (|R^T R - I| = {err:.2e}, det = {:.6})",
+                r.determinant()
+            ));
         }
         Ok(())
     }
@@ -117,7 +156,10 @@ impl Rig {
 
     /// Unit directions from the stage centre to each light, in rig order.
     pub fn light_directions(&self) -> Vec<DVec3> {
-        self.lights.iter().map(|l| DVec3::from(l.position).normalize()).collect()
+        self.lights
+            .iter()
+            .map(|l| DVec3::from(l.position).normalize())
+            .collect()
     }
 
     /// The camera named `name`.
@@ -128,10 +170,16 @@ impl Rig {
     /// Checks every field; the message names the offending light or camera.
     pub fn validate(&self) -> std::result::Result<(), String> {
         if self.version != RIG_VERSION {
-            return Err(format!("version {} is not supported (expected {RIG_VERSION})", self.version));
+            return Err(format!(
+                "version {} is not supported (expected {RIG_VERSION})",
+                self.version
+            ));
         }
         if self.units != "mm" {
-            return Err(format!("units {:?} are not supported (expected \"mm\")", self.units));
+            return Err(format!(
+                "units {:?} are not supported (expected \"mm\")",
+                self.units
+            ));
         }
         if self.lights.is_empty() {
             return Err("the rig has no lights".into());
@@ -143,10 +191,16 @@ impl Rig {
             }
             let p = DVec3::from(l.position);
             if !p.is_finite() {
-                return Err(format!("lights[{i}] (id {}): position must be finite, got {:?}", l.id, l.position));
+                return Err(format!(
+                    "lights[{i}] (id {}): position must be finite, got {:?}",
+                    l.id, l.position
+                ));
             }
             if p.length() < 1e-9 {
-                return Err(format!("lights[{i}] (id {}): a light at the stage centre has no direction", l.id));
+                return Err(format!(
+                    "lights[{i}] (id {}): a light at the stage centre has no direction",
+                    l.id
+                ));
             }
         }
         let mut names = HashSet::new();
@@ -161,7 +215,8 @@ impl Rig {
 
     /// Parses and validates rig.json text; `path` is only used in messages.
     pub fn from_json(text: &str, path: &Path) -> Result<Rig> {
-        let rig: Rig = serde_json::from_str(text).map_err(|e| Error::format(path, format!("not a valid rig.json: {e}")))?;
+        let rig: Rig = serde_json::from_str(text)
+            .map_err(|e| Error::format(path, format!("not a valid rig.json: {e}")))?;
         rig.validate().map_err(|m| Error::format(path, m))?;
         Ok(rig)
     }
@@ -173,9 +228,163 @@ impl Rig {
 
     /// Validates and writes this rig as pretty JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        self.validate().map_err(|m| Error::invalid(format!("refusing to write {}: {m}", path.display())))?;
-        let mut text = serde_json::to_string_pretty(self).map_err(|e| Error::invalid(e.to_string()))?;
+        self.validate()
+            .map_err(|m| Error::invalid(format!("refusing to write {}: {m}", path.display())))?;
+        let mut text =
+            serde_json::to_string_pretty(self).map_err(|e| Error::invalid(e.to_string()))?;
         text.push('\n');
         io::write_atomic(path, text.as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("travatar-rig-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn small_rig() -> Rig {
+        let mut rig = stage::lightstage();
+        rig.lights.truncate(3);
+        rig.cameras.truncate(2);
+        rig
+    }
+
+    fn error_of(rig: &Rig) -> String {
+        let text = serde_json::to_string(rig).unwrap();
+        Rig::from_json(&text, Path::new("x/rig.json"))
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn save_and_load_round_trip_exactly() {
+        let dir = temp_dir("roundtrip");
+        let path = dir.join("sub/rig.json");
+        let mut rig = stage::lightstage();
+        // Values whose shortest decimal form has 17 digits.
+        rig.lights[0].position = [
+            0.1 + 0.2,
+            1.0 / 3.0,
+            1800.0 * std::f64::consts::FRAC_1_SQRT_2,
+        ];
+        rig.cameras[0].dist = [1e-7, -2.5e-17, 0.1 + 0.7, 0.0, 1.0 / 7.0];
+        rig.save(&path).unwrap();
+        assert_eq!(Rig::load(&path).unwrap(), rig);
+        // Saving again over the file gives the same bytes.
+        let first = std::fs::read(&path).unwrap();
+        Rig::load(&path).unwrap().save(&path).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), first);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn projection_follows_opencv() {
+        let c = stage::cameras().remove(0);
+        let o = c.project(DVec3::ZERO).unwrap();
+        assert_eq!(o, glam::DVec2::new(c.k[0][2], c.k[1][2]));
+        assert!(
+            c.project(c.centre() - c.forward()).is_none(),
+            "behind the camera"
+        );
+        let mut d = c.clone();
+        d.dist = [0.1, 0.0, 0.0, 0.0, 0.0];
+        let p = DVec3::new(50.0, 30.0, 0.0);
+        let (a, b) = (c.project(p).unwrap(), d.project(p).unwrap());
+        // Barrel/pincushion moves points radially from the principal point.
+        let (ra, rb) = (a - o, b - o);
+        assert!(
+            rb.length() > ra.length() && ra.perp_dot(rb).abs() < 1e-6 * ra.length() * rb.length()
+        );
+    }
+
+    #[test]
+    fn bad_rigs_are_rejected_with_a_reason() {
+        let mut rig = small_rig();
+        rig.lights[2].id = rig.lights[0].id;
+        assert_eq!(
+            error_of(&rig),
+            "x/rig.json: lights[2]: duplicate light id 0"
+        );
+
+        let mut rig = small_rig();
+        rig.lights.clear();
+        assert_eq!(error_of(&rig), "x/rig.json: the rig has no lights");
+
+        let mut rig = small_rig();
+        rig.cameras[1].r[0] = [2.0, 0.0, 0.0];
+        let m = error_of(&rig);
+        assert!(
+            m.contains(&format!(
+                "cameras[1] ({:?}): R is not a rotation",
+                rig.cameras[1].name
+            )),
+            "{m}"
+        );
+
+        let mut rig = small_rig();
+        let r = rig.cameras[0].r;
+        rig.cameras[0].r = [r[1], r[0], r[2]];
+        assert!(
+            error_of(&rig).contains("R is not a rotation"),
+            "a reflection is not a rotation"
+        );
+
+        let mut rig = small_rig();
+        rig.cameras[1].name = rig.cameras[0].name.clone();
+        assert!(error_of(&rig).contains("cameras[1]: duplicate camera name"));
+
+        let mut rig = small_rig();
+        rig.version = 2;
+        assert!(error_of(&rig).contains("version 2 is not supported"));
+
+        // Saving an invalid rig writes nothing.
+        let dir = temp_dir("bad");
+        let path = dir.join("rig.json");
+        assert!(
+            rig.save(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("refusing to write")
+        );
+        assert!(!path.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn malformed_json_names_the_file() {
+        let dir = temp_dir("malformed");
+        let path = dir.join("rig.json");
+        std::fs::write(
+            &path,
+            "{ \"version\": 1, \"units\": \"mm\", \"lights\": [ {\"id\": 0 ",
+        )
+        .unwrap();
+        let m = Rig::load(&path).unwrap_err().to_string();
+        assert!(
+            m.starts_with(&path.display().to_string()) && m.contains("not a valid rig.json"),
+            "{m}"
+        );
+        std::fs::write(
+            &path,
+            "{ \"version\": 1, \"units\": \"mm\", \"lights\": [], \"cameras\": [], \"x\": ",
+        )
+        .unwrap();
+        assert!(
+            Rig::load(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("rig.json")
+        );
+        let m = Rig::load(&dir.join("missing.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("missing.json"), "{m}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
