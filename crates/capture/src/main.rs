@@ -22,6 +22,10 @@ enum Command {
     /// A capture schedule of group-light frames, as JSON Lines, for a stage
     /// controller to play.
     Plan(cmd::plan::PlanArgs),
+    /// Writes a rig.json: the paper's 356-light, 24-camera stage, or the
+    /// cameras of a Multiface KRT file (`--from-krt KRT --size WxH`) with the
+    /// stage's lights or those of `--lights RIG.json`.
+    Rig(cmd::rig::RigArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -29,6 +33,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Lights(args) => cmd::lights::run(args),
         Command::Plan(args) => cmd::plan::run(args),
+        Command::Rig(args) => cmd::rig::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
