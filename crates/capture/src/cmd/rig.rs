@@ -168,7 +168,10 @@ mod tests {
         assert_eq!(back.lights, rig.lights);
         assert_eq!(back.cameras.len(), 24);
         for (b, c) in back.cameras.iter().zip(&rig.cameras) {
-            assert_eq!((b.name.as_str(), b.width, b.height), (c.name.as_str(), 1334, 2048));
+            assert_eq!(
+                (b.name.as_str(), b.width, b.height),
+                (c.name.as_str(), 1334, 2048)
+            );
             assert_eq!((b.k, b.r, b.t, b.dist), (c.k, c.r, c.t, c.dist));
             assert_eq!(b.mono, b.name == "400201" || b.name == "400208");
         }
@@ -205,7 +208,10 @@ mod tests {
         a.from_krt = Some(krt_path.clone());
         a.size = Some((10, 10));
         let m = format!("{:#}", build(&a).unwrap_err());
-        assert!(m.contains("KRT: line 4") && m.contains(&krt_path.display().to_string()), "{m}");
+        assert!(
+            m.contains("KRT: line 4") && m.contains(&krt_path.display().to_string()),
+            "{m}"
+        );
         assert!(!out.exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
