@@ -61,7 +61,7 @@
 //! - 12 MP mono: (±40, 0), (±70, 15), (±35, -25), (±90, -5).
 //!
 //! This covers azimuth -90..90 and elevation -25..45; no two cameras are
-//! closer than 13.9° as seen from the head.
+//! closer than 14.0° as seen from the head.
 
 use super::{Camera, Light, RIG_VERSION, Rig};
 use glam::{DMat3, DVec3};
@@ -519,7 +519,7 @@ mod tests {
         assert!(right.x > (front.width as f64 - 1.0) / 2.0);
         let dirs: Vec<DVec3> = rig.cameras.iter().map(Camera::centre).collect();
         let s = spread(&dirs);
-        assert!(s.min_deg > 13.5, "cameras too close: {s:?}");
+        assert!(s.min_deg > 14.0, "cameras too close: {s:?}");
     }
 
     #[test]
