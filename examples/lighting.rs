@@ -29,12 +29,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("no .exr or .hdr maps in assets/env".into());
     }
     std::fs::create_dir_all(&out)?;
-    println!("{:<10} {:>9} {:>28} {:>12} {:>9}", "map", "size", "mean radiance (r, g, b)", "max light", "clamped");
+    println!(
+        "{:<10} {:>9} {:>28} {:>12} {:>9}",
+        "map", "size", "mean radiance (r, g, b)", "max light", "clamped"
+    );
     let mut sheets = Vec::new();
     for path in &maps {
         let name = path.file_stem().unwrap().to_string_lossy().to_string();
         let (map, report) = EnvMap::load(path)?;
-        let table = CellTable::build(&rig.light_directions(), map.width, map.height, CellMode::Sphere, 0.0)?;
+        let table = CellTable::build(
+            &rig.light_directions(),
+            map.width,
+            map.height,
+            CellMode::Sphere,
+            0.0,
+        )?;
         let light = table.convert(&map, 0.0)?;
         let gain = cells_png::preview_gain(&map);
         let mut picture = cells_png::draw(&map, &table)?;
@@ -43,7 +52,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let file = out.join(format!("{name}.png"));
         cells_png::write_srgb_png(&picture, w, h, &file)?;
         let m = map.mean_radiance();
-        let max = light.r.iter().chain(&light.g).chain(&light.b).fold(0.0f32, |a, b| a.max(*b));
+        let max = light
+            .r
+            .iter()
+            .chain(&light.g)
+            .chain(&light.b)
+            .fold(0.0f32, |a, b| a.max(*b));
         println!(
             "{name:<10} {:>9} {:>28} {max:>12.3} {:>9}",
             format!("{}x{}", map.width, map.height),
@@ -58,7 +72,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut x0 = 0;
         for (pic, w, _) in &sheets {
             for j in 0..h {
-                sheet[3 * (j * total_w + x0)..3 * (j * total_w + x0 + w)].copy_from_slice(&pic[3 * j * w..3 * (j + 1) * w]);
+                sheet[3 * (j * total_w + x0)..3 * (j * total_w + x0 + w)]
+                    .copy_from_slice(&pic[3 * j * w..3 * (j + 1) * w]);
             }
             x0 += w;
         }

@@ -19,12 +19,17 @@ pub struct Setup {
 
 /// The workspace root (the parent of this crate's folder).
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_path_buf()
 }
 
 /// The cargo target folder in use.
 pub fn target_dir() -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"))
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target"))
 }
 
 /// Installs what is missing, or says exactly what to install.
@@ -40,7 +45,9 @@ pub fn install() -> Result<Setup> {
 pub fn test(args: &[String]) -> Result<()> {
     let setup = install()?;
     let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-    cmd.current_dir(root()).args(["test", "--workspace"]).args(args);
+    cmd.current_dir(root())
+        .args(["test", "--workspace"])
+        .args(args);
     configure(&mut cmd, &setup)?;
     eprintln!("xtask: running cargo test --workspace {}", args.join(" "));
     let status = cmd.status().context("running cargo test")?;
@@ -68,7 +75,11 @@ pub fn configure(cmd: &mut Command, setup: &Setup) -> Result<()> {
 }
 
 fn is_root() -> bool {
-    Command::new("id").arg("-u").output().map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0").unwrap_or(false)
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false)
 }
 
 fn dpkg_installed(pkg: &str) -> bool {
@@ -80,24 +91,41 @@ fn dpkg_installed(pkg: &str) -> bool {
 }
 
 fn install_apt() -> Result<()> {
-    if Command::new("dpkg-query").arg("--version").output().is_err() {
+    if Command::new("dpkg-query")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
         eprintln!(
             "xtask: not a Debian system: make sure the Vulkan loader and a Vulkan driver \
              (Mesa's lavapipe for software rendering) are installed"
         );
         return Ok(());
     }
-    let missing: Vec<&str> = APT_PACKAGES.iter().copied().filter(|p| !dpkg_installed(p)).collect();
+    let missing: Vec<&str> = APT_PACKAGES
+        .iter()
+        .copied()
+        .filter(|p| !dpkg_installed(p))
+        .collect();
     if missing.is_empty() {
         return Ok(());
     }
     if !is_root() {
-        bail!("missing Debian packages: run `sudo apt-get install -y {}`, then run this again", missing.join(" "));
+        bail!(
+            "missing Debian packages: run `sudo apt-get install -y {}`, then run this again",
+            missing.join(" ")
+        );
     }
     eprintln!("xtask: installing {}", missing.join(" "));
-    let update = Command::new("apt-get").args(["update", "-q"]).status().context("running apt-get update")?;
+    let update = Command::new("apt-get")
+        .args(["update", "-q"])
+        .status()
+        .context("running apt-get update")?;
     if !update.success() {
-        bail!("apt-get update failed; install {} by hand", missing.join(" "));
+        bail!(
+            "apt-get update failed; install {} by hand",
+            missing.join(" ")
+        );
     }
     let status = Command::new("apt-get")
         .args(["install", "-y", "-q", "--no-install-recommends"])
@@ -118,7 +146,10 @@ fn install_onnxruntime() -> Result<PathBuf> {
         if p.is_file() {
             return Ok(p);
         }
-        eprintln!("xtask: ORT_DYLIB_PATH={} does not exist; installing the library instead", p.display());
+        eprintln!(
+            "xtask: ORT_DYLIB_PATH={} does not exist; installing the library instead",
+            p.display()
+        );
     }
     let dir = target_dir().join("onnxruntime");
     let lib = dir.join(format!("libonnxruntime.so.{ORT_VERSION}"));
@@ -133,7 +164,15 @@ fn install_onnxruntime() -> Result<PathBuf> {
     std::fs::create_dir_all(&wheels).with_context(|| format!("creating {}", wheels.display()))?;
     eprintln!("xtask: downloading onnxruntime=={ORT_VERSION} from PyPI (the library only)");
     let status = Command::new(python)
-        .args(["-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "--dest"])
+        .args([
+            "-m",
+            "pip",
+            "download",
+            "--quiet",
+            "--no-deps",
+            "--only-binary=:all:",
+            "--dest",
+        ])
         .arg(&wheels)
         .arg(format!("onnxruntime=={ORT_VERSION}"))
         .status()
@@ -160,11 +199,20 @@ fn install_onnxruntime() -> Result<PathBuf> {
         .status()
         .context("extracting the library from the wheel")?;
     if !status.success() {
-        bail!("could not extract libonnxruntime.so.{ORT_VERSION} from the wheel in {}", wheels.display());
+        bail!(
+            "could not extract libonnxruntime.so.{ORT_VERSION} from the wheel in {}",
+            wheels.display()
+        );
     }
-    std::fs::rename(lib.with_extension(format!("{}.part", lib.extension().unwrap().to_string_lossy())), &lib)
-        .or_else(|_| std::fs::rename(format!("{}.part", lib.display()), &lib))
-        .with_context(|| format!("moving the library to {}", lib.display()))?;
+    std::fs::rename(
+        lib.with_extension(format!(
+            "{}.part",
+            lib.extension().unwrap().to_string_lossy()
+        )),
+        &lib,
+    )
+    .or_else(|_| std::fs::rename(format!("{}.part", lib.display()), &lib))
+    .with_context(|| format!("moving the library to {}", lib.display()))?;
     std::fs::remove_dir_all(&wheels).ok();
     Ok(lib)
 }

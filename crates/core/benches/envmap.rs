@@ -10,13 +10,20 @@ use travatar_core::envmap::{CellMode, CellTable, EnvMap};
 use travatar_core::rig::Rig;
 
 fn bench(c: &mut Criterion) {
-    let rig = Rig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/rigs/lightstage-356.json")).unwrap();
+    let rig = Rig::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/rigs/lightstage-356.json"),
+    )
+    .unwrap();
     let dirs = rig.light_directions();
     let (w, h) = (2048, 1024);
     let rgb = (0..w * h)
         .flat_map(|p| {
             let (i, j) = ((p % w) as f32, (p / w) as f32);
-            [1.0 + (i * 0.01).sin(), 0.5 + j / h as f32, (i * j * 1e-5).cos().abs()]
+            [
+                1.0 + (i * 0.01).sin(),
+                0.5 + j / h as f32,
+                (i * j * 1e-5).cos().abs(),
+            ]
         })
         .collect();
     let (map, _) = EnvMap::from_rgb(w, h, rgb, "bench").unwrap();
@@ -30,7 +37,9 @@ fn bench(c: &mut Criterion) {
     });
     let table = CellTable::build(&dirs, w, h, CellMode::Sphere, 0.0).unwrap();
     g.sample_size(50);
-    g.bench_function("conversion (one core)", |b| b.iter(|| table.convert(black_box(&map), 0.0).unwrap()));
+    g.bench_function("conversion (one core)", |b| {
+        b.iter(|| table.convert(black_box(&map), 0.0).unwrap())
+    });
     g.finish();
 }
 

@@ -38,7 +38,10 @@ fn constant_map_gives_constant_vector() {
         let l = t.convert(&map, 0.0).unwrap();
         assert_eq!(l.len(), 356);
         for k in 0..356 {
-            assert!(close(l.r[k], 0.5, 1e-5) && close(l.g[k], 1.0, 1e-5) && close(l.b[k], 2.0, 1e-5), "{mode:?} light {k}");
+            assert!(
+                close(l.r[k], 0.5, 1e-5) && close(l.g[k], 1.0, 1e-5) && close(l.b[k], 2.0, 1e-5),
+                "{mode:?} light {k}"
+            );
         }
     }
 }
@@ -58,7 +61,9 @@ fn disc_lights_cells_by_overlap() {
     for j in 0..h {
         for i in 0..w {
             let d = pixel_direction(i, j, w, h);
-            let near = (0..dirs.len()).max_by(|&a, &b| dirs[a].dot(d).total_cmp(&dirs[b].dot(d)).then(b.cmp(&a))).unwrap();
+            let near = (0..dirs.len())
+                .max_by(|&a, &b| dirs[a].dot(d).total_cmp(&dirs[b].dot(d)).then(b.cmp(&a)))
+                .unwrap();
             let sa = row_solid_angle(j, w, h);
             cell[near] += sa;
             if d.dot(centre) >= radius.cos() {
@@ -73,14 +78,20 @@ fn disc_lights_cells_by_overlap() {
     let mut lit = 0;
     for k in 0..dirs.len() {
         let expect = 3.0 * overlap[k] / cell[k];
-        assert!(close(l.r[k], expect, 1e-5) || (expect == 0.0 && l.r[k] == 0.0), "light {k}: {} vs {expect}", l.r[k]);
+        assert!(
+            close(l.r[k], expect, 1e-5) || (expect == 0.0 && l.r[k] == 0.0),
+            "light {k}: {} vs {expect}",
+            l.r[k]
+        );
         assert_eq!(l.g[k], 0.0);
         lit += (l.r[k] > 0.0) as usize;
     }
     // A 12-degree disc over cells ~11 degrees apart touches a handful of them.
     assert!((3..=20).contains(&lit), "{lit} lights lit");
     // Energy: sum of intensity x cell solid angle is the disc's radiance x area.
-    let energy: f64 = (0..dirs.len()).map(|k| l.r[k] as f64 * t.solid_angles()[k]).sum();
+    let energy: f64 = (0..dirs.len())
+        .map(|k| l.r[k] as f64 * t.solid_angles()[k])
+        .sum();
     let disc = 3.0 * 2.0 * PI * (1.0 - radius.cos());
     assert!((energy - disc).abs() < 0.02 * disc, "{energy} vs {disc}");
 }
@@ -89,7 +100,11 @@ fn gradient_map(w: usize, h: usize) -> EnvMap {
     let rgb = (0..w * h)
         .flat_map(|p| {
             let (i, j) = ((p % w) as f32, (p / w) as f32);
-            [1.0 + (i * 0.05).sin(), 0.5 + j / h as f32, (i * j * 0.001).cos().abs()]
+            [
+                1.0 + (i * 0.05).sin(),
+                0.5 + j / h as f32,
+                (i * j * 0.001).cos().abs(),
+            ]
         })
         .collect();
     EnvMap::from_rgb(w, h, rgb, "gradient").unwrap().0
@@ -99,11 +114,20 @@ fn gradient_map(w: usize, h: usize) -> EnvMap {
 fn rotate_360_changes_nothing() {
     let dirs = spiral(356);
     let map = gradient_map(256, 128);
-    let a = CellTable::build(&dirs, 256, 128, CellMode::Sphere, 0.0).unwrap().convert(&map, 0.0).unwrap();
-    let b = CellTable::build(&dirs, 256, 128, CellMode::Sphere, 360.0).unwrap().convert(&map, 0.0).unwrap();
+    let a = CellTable::build(&dirs, 256, 128, CellMode::Sphere, 0.0)
+        .unwrap()
+        .convert(&map, 0.0)
+        .unwrap();
+    let b = CellTable::build(&dirs, 256, 128, CellMode::Sphere, 360.0)
+        .unwrap()
+        .convert(&map, 0.0)
+        .unwrap();
     for k in 0..356 {
         for c in 0..3 {
-            assert!(close(b.channel(c)[k], a.channel(c)[k] as f64, 1e-6), "light {k} channel {c}");
+            assert!(
+                close(b.channel(c)[k], a.channel(c)[k] as f64, 1e-6),
+                "light {k} channel {c}"
+            );
         }
     }
 }
@@ -123,8 +147,14 @@ fn rotate_90_is_a_quarter_shift() {
             shifted.rgb[dst..dst + 3].copy_from_slice(&map.rgb[src..src + 3]);
         }
     }
-    let a = CellTable::build(&dirs, w, h, CellMode::Sphere, 90.0).unwrap().convert(&map, 0.0).unwrap();
-    let b = CellTable::build(&dirs, w, h, CellMode::Sphere, 0.0).unwrap().convert(&shifted, 0.0).unwrap();
+    let a = CellTable::build(&dirs, w, h, CellMode::Sphere, 90.0)
+        .unwrap()
+        .convert(&map, 0.0)
+        .unwrap();
+    let b = CellTable::build(&dirs, w, h, CellMode::Sphere, 0.0)
+        .unwrap()
+        .convert(&shifted, 0.0)
+        .unwrap();
     let mut worst = 0.0f64;
     for k in 0..dirs.len() {
         worst = worst.max(((a.r[k] - b.r[k]) / b.r[k]).abs() as f64);
@@ -151,12 +181,20 @@ fn too_small_map_reports_empty_cells_and_samples_their_pixel() {
     let map = gradient_map(w, h);
     let t = CellTable::build(&dirs, w, h, CellMode::Sphere, 0.0).unwrap();
     let empty = t.empty_cells();
-    assert!(empty.len() >= 356 - 32, "{} empty cells for 32 pixels", empty.len());
+    assert!(
+        empty.len() >= 356 - 32,
+        "{} empty cells for 32 pixels",
+        empty.len()
+    );
     let l = t.convert(&map, 0.0).unwrap();
     for e in empty {
         let (i, j) = e.pixel;
         let d = pixel_direction(i, j, w, h);
-        assert!(d.dot(dirs[e.light]) > (PI / 4.0).cos(), "pixel {i},{j} is not where light {} points", e.light);
+        assert!(
+            d.dot(dirs[e.light]) > (PI / 4.0).cos(),
+            "pixel {i},{j} is not where light {} points",
+            e.light
+        );
         assert_eq!(l.r[e.light], map.rgb[3 * (j * w + i)]);
     }
 }
@@ -177,7 +215,10 @@ fn cells_png_is_written() {
 // ---- SH ------------------------------------------------------------------
 
 fn cell_solid_angles(dirs: &[DVec3]) -> Vec<f64> {
-    CellTable::build(dirs, 512, 256, CellMode::Sphere, 0.0).unwrap().solid_angles().to_vec()
+    CellTable::build(dirs, 512, 256, CellMode::Sphere, 0.0)
+        .unwrap()
+        .solid_angles()
+        .to_vec()
 }
 
 #[test]
@@ -203,11 +244,20 @@ fn directional_sh_moments_are_matched_non_negatively() {
     assert!(l.iter().all(|v| *v >= 0.0));
     let m = sh::light_vector_moments(&l, &dirs, &sa);
     for k in 0..9 {
-        assert!((m[k] - c[k]).abs() < 1e-3, "moment {k}: {} vs {}", m[k], c[k]);
+        assert!(
+            (m[k] - c[k]).abs() < 1e-3,
+            "moment {k}: {} vs {}",
+            m[k],
+            c[k]
+        );
     }
     // World +x is brighter than world -x.
-    let xp = (0..356).max_by(|&a, &b| dirs[a].x.total_cmp(&dirs[b].x)).unwrap();
-    let xn = (0..356).min_by(|&a, &b| dirs[a].x.total_cmp(&dirs[b].x)).unwrap();
+    let xp = (0..356)
+        .max_by(|&a, &b| dirs[a].x.total_cmp(&dirs[b].x))
+        .unwrap();
+    let xn = (0..356)
+        .min_by(|&a, &b| dirs[a].x.total_cmp(&dirs[b].x))
+        .unwrap();
     assert!(l[xp] > l[xn] + 0.1);
 }
 
@@ -237,17 +287,25 @@ fn exr_and_hdr_load_with_negatives_clamped() {
     let hdr = tmp("map.hdr");
     let px: Vec<image::Rgb<f32>> = (0..32).map(|k| image::Rgb([k as f32, 0.5, 2.0])).collect();
     let mut bytes = Vec::new();
-    image::codecs::hdr::HdrEncoder::new(&mut bytes).encode(&px, 8, 4).unwrap();
+    image::codecs::hdr::HdrEncoder::new(&mut bytes)
+        .encode(&px, 8, 4)
+        .unwrap();
     std::fs::write(&hdr, bytes).unwrap();
     let (map, _) = EnvMap::load(&hdr).unwrap();
     assert_eq!((map.width, map.height), (8, 4));
     let p5 = &map.rgb[15..18];
-    assert!((p5[0] - 5.0).abs() < 0.05 && (p5[2] - 2.0).abs() < 0.05, "{p5:?}");
+    assert!(
+        (p5[0] - 5.0).abs() < 0.05 && (p5[2] - 2.0).abs() < 0.05,
+        "{p5:?}"
+    );
 }
 
 fn load_err(p: &Path) -> String {
     let e = EnvMap::load(p).expect_err("must be refused").to_string();
-    assert!(e.contains(&p.display().to_string()), "error does not name the file: {e}");
+    assert!(
+        e.contains(&p.display().to_string()),
+        "error does not name the file: {e}"
+    );
     e
 }
 
@@ -266,7 +324,11 @@ fn broken_files_are_refused_with_the_file_named() {
     load_err(&corrupt);
 
     let corrupt_hdr = tmp("corrupt.hdr");
-    std::fs::write(&corrupt_hdr, b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 4 +X 8\n\x02\x02").unwrap();
+    std::fs::write(
+        &corrupt_hdr,
+        b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 4 +X 8\n\x02\x02",
+    )
+    .unwrap();
     load_err(&corrupt_hdr);
 
     // An EXR compressed with a codec the reader lacks (HTJ2K): the message
@@ -281,9 +343,18 @@ fn broken_files_are_refused_with_the_file_named() {
     assert!(e.contains("htj2k") && e.contains("convert"), "{e}");
 
     let nan = tmp("nan.exr");
-    write_exr(&nan, 8, 4, |x, y| (if x == 3 && y == 2 { f32::NAN } else { 1.0 }, if x == 5 { f32::INFINITY } else { 0.0 }, 0.0));
+    write_exr(&nan, 8, 4, |x, y| {
+        (
+            if x == 3 && y == 2 { f32::NAN } else { 1.0 },
+            if x == 5 { f32::INFINITY } else { 0.0 },
+            0.0,
+        )
+    });
     let e = load_err(&nan);
-    assert!(e.contains("NaN or infinite") && e.contains("x=5, y=0"), "{e}");
+    assert!(
+        e.contains("NaN or infinite") && e.contains("x=5, y=0"),
+        "{e}"
+    );
 
     let txt = tmp("map.png");
     std::fs::write(&txt, b"x").unwrap();
@@ -303,22 +374,49 @@ fn assets() -> PathBuf {
 #[test]
 fn shipped_maps_match_their_conversion() {
     for name in ["studio", "sunset", "forest"] {
-        let stats: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(assets().join(format!("{name}.stats.json"))).unwrap()).unwrap();
+        let stats: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(assets().join(format!("{name}.stats.json"))).unwrap(),
+        )
+        .unwrap();
         let (map, report) = EnvMap::load(&assets().join(format!("{name}.exr"))).unwrap();
         assert_eq!(map.width as u64, stats["width"].as_u64().unwrap(), "{name}");
-        assert_eq!(map.height as u64, stats["height"].as_u64().unwrap(), "{name}");
-        assert_eq!(report.clamped_negative as u64, stats["negative_total"].as_u64().unwrap(), "{name}");
+        assert_eq!(
+            map.height as u64,
+            stats["height"].as_u64().unwrap(),
+            "{name}"
+        );
+        assert_eq!(
+            report.clamped_negative as u64,
+            stats["negative_total"].as_u64().unwrap(),
+            "{name}"
+        );
         for (c, ch) in ["R", "G", "B"].iter().enumerate() {
-            let mean: f64 = map.rgb.iter().skip(c).step_by(3).map(|v| *v as f64).sum::<f64>() / (map.width * map.height) as f64;
+            let mean: f64 = map
+                .rgb
+                .iter()
+                .skip(c)
+                .step_by(3)
+                .map(|v| *v as f64)
+                .sum::<f64>()
+                / (map.width * map.height) as f64;
             let expect = stats["channels"][ch]["mean_clamped"].as_f64().unwrap();
-            assert!((mean - expect).abs() < 1e-9 * expect.max(1.0), "{name} {ch}: {mean} vs {expect}");
+            assert!(
+                (mean - expect).abs() < 1e-9 * expect.max(1.0),
+                "{name} {ch}: {mean} vs {expect}"
+            );
         }
         for s in stats["samples"].as_array().unwrap() {
-            let (x, y) = (s["x"].as_u64().unwrap() as usize, s["y"].as_u64().unwrap() as usize);
+            let (x, y) = (
+                s["x"].as_u64().unwrap() as usize,
+                s["y"].as_u64().unwrap() as usize,
+            );
             for c in 0..3 {
                 let expect = s["rgb"][c].as_f64().unwrap().max(0.0) as f32;
-                assert_eq!(map.rgb[3 * (y * map.width + x) + c], expect, "{name} pixel {x},{y}");
+                assert_eq!(
+                    map.rgb[3 * (y * map.width + x) + c],
+                    expect,
+                    "{name} pixel {x},{y}"
+                );
             }
         }
     }

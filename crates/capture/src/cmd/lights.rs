@@ -53,9 +53,19 @@ pub fn run(args: LightsArgs) -> anyhow::Result<()> {
         Mode::Sphere => CellMode::Sphere,
         Mode::Equirect => CellMode::Equirect,
     };
-    let table = CellTable::build(&rig.light_directions(), map.width, map.height, mode, args.rotate)?;
+    let table = CellTable::build(
+        &rig.light_directions(),
+        map.width,
+        map.height,
+        mode,
+        args.rotate,
+    )?;
     if !table.empty_cells().is_empty() {
-        let ids: Vec<String> = table.empty_cells().iter().map(|e| rig.lights[e.light].id.to_string()).collect();
+        let ids: Vec<String> = table
+            .empty_cells()
+            .iter()
+            .map(|e| rig.lights[e.light].id.to_string())
+            .collect();
         eprintln!(
             "warning: {}: the {}x{} map is too small for the rig: {} lights get no pixel (ids {}); \
              each takes the radiance of the pixel its direction falls in",
@@ -70,6 +80,9 @@ pub fn run(args: LightsArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.cells_png {
         cells_png::write_png(&map, &table, path)?;
     }
-    println!("{}", serde_json::to_string(&light).context("serialising the light vector")?);
+    println!(
+        "{}",
+        serde_json::to_string(&light).context("serialising the light vector")?
+    );
     Ok(())
 }

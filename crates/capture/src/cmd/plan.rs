@@ -37,10 +37,9 @@ pub struct PlanArgs {
 
 /// Runs `travatar-capture plan`.
 pub fn run(args: PlanArgs) -> anyhow::Result<()> {
-    let rig = Rig::load(&args.rig)
-        .context("cannot read the rig")?;
-    let neighbours = Neighbours::new(&rig)
-        .with_context(|| format!("rig {}", args.rig.display()))?;
+    let rig = Rig::load(&args.rig).context("cannot read the rig")?;
+    let neighbours =
+        Neighbours::new(&rig).with_context(|| format!("rig {}", args.rig.display()))?;
     let params = PlanParams {
         frames: args.frames,
         group: args.group,
@@ -48,8 +47,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
         seed: args.seed,
         full_every: None,
     };
-    let planner = Planner::new(&neighbours, params)
-        .context("cannot plan the capture")?;
+    let planner = Planner::new(&neighbours, params).context("cannot plan the capture")?;
     let bar = if args.frames >= PROGRESS_FROM {
         let bar = indicatif::ProgressBar::new(args.frames as u64);
         bar.set_style(

@@ -43,12 +43,17 @@ impl TableCache {
             height,
             mode,
             rotate_bits: rotate_deg.to_bits(),
-            lights: directions.iter().map(|d| [d.x.to_bits(), d.y.to_bits(), d.z.to_bits()]).collect(),
+            lights: directions
+                .iter()
+                .map(|d| [d.x.to_bits(), d.y.to_bits(), d.z.to_bits()])
+                .collect(),
         };
         if let Some(t) = self.tables.get(&key) {
             return Ok(t.clone());
         }
-        let t = Arc::new(CellTable::build(directions, width, height, mode, rotate_deg)?);
+        let t = Arc::new(CellTable::build(
+            directions, width, height, mode, rotate_deg,
+        )?);
         self.tables.insert(key, t.clone());
         Ok(t)
     }

@@ -22,7 +22,8 @@ pub fn draw(map: &EnvMap, table: &CellTable) -> Result<Vec<u8>> {
     for j in 0..h {
         for i in 0..w {
             let c = table.cell_of(i, j);
-            let edge = (i + 1 < w && table.cell_of(i + 1, j) != c) || (j + 1 < h && table.cell_of(i, j + 1) != c);
+            let edge = (i + 1 < w && table.cell_of(i + 1, j) != c)
+                || (j + 1 < h && table.cell_of(i, j + 1) != c);
             if edge {
                 for v in &mut out[3 * (j * w + i)..3 * (j * w + i) + 3] {
                     *v = ((*v as u16 + 3 * 255) / 4) as u8;
@@ -75,9 +76,12 @@ pub fn draw_lights(table: &CellTable, light: &LightVector, gain: f64) -> Result<
 /// previews.
 pub fn preview_gain(map: &EnvMap) -> f64 {
     let n = (map.width * map.height).max(1) as f64;
-    let luma: f64 =
-        map.rgb.chunks_exact(3).map(|p| 0.2126 * p[0] as f64 + 0.7152 * p[1] as f64 + 0.0722 * p[2] as f64).sum::<f64>()
-            / n;
+    let luma: f64 = map
+        .rgb
+        .chunks_exact(3)
+        .map(|p| 0.2126 * p[0] as f64 + 0.7152 * p[1] as f64 + 0.0722 * p[2] as f64)
+        .sum::<f64>()
+        / n;
     if luma > 0.0 { 0.18 / luma } else { 1.0 }
 }
 
@@ -85,7 +89,12 @@ pub fn preview_gain(map: &EnvMap) -> f64 {
 pub fn write_srgb_png(pixels: &[u8], width: usize, height: usize, path: &Path) -> Result<()> {
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(pixels, width as u32, height as u32, image::ExtendedColorType::Rgb8)
+        .write_image(
+            pixels,
+            width as u32,
+            height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
         .map_err(|e| Error::format(path, format!("cannot encode PNG: {e}")))?;
     io::write_atomic(path, &bytes)
 }
@@ -103,7 +112,11 @@ fn tone_map(x: f64) -> u8 {
 /// Linear [0, 1] to an sRGB-encoded byte.
 fn srgb_byte(x: f64) -> u8 {
     let x = x.clamp(0.0, 1.0);
-    let s = if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 };
+    let s = if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    };
     (s * 255.0 + 0.5) as u8
 }
 

@@ -66,7 +66,10 @@ mod tests {
     fn uv_round_trip() {
         for &(u, v) in &[(0.1, 0.2), (0.5, 0.5), (0.9, 0.7), (0.26, 0.99)] {
             let (u2, v2) = direction_uv(uv_direction(u, v));
-            assert!((u - u2).abs() < 1e-12 && (v - v2).abs() < 1e-12, "{u},{v} -> {u2},{v2}");
+            assert!(
+                (u - u2).abs() < 1e-12 && (v - v2).abs() < 1e-12,
+                "{u},{v} -> {u2},{v2}"
+            );
         }
     }
 

@@ -33,10 +33,16 @@ pub(super) fn labels(lights: &[DVec3], width: usize, height: usize) -> Result<Ve
     let mut tri: DelaunayTriangulation<Projected> = DelaunayTriangulation::new();
     for (k, d) in lights.iter().enumerate() {
         let (u, v) = direction_uv(*d);
-        let p = Projected { at: plane(u, v), light: k as u32 };
+        let p = Projected {
+            at: plane(u, v),
+            light: k as u32,
+        };
         if tri.locate_vertex(p.at).is_none() {
-            tri.insert(p)
-                .map_err(|e| Error::invalid(format!("light {k}: cannot place it in the equirect Voronoi diagram: {e:?}")))?;
+            tri.insert(p).map_err(|e| {
+                Error::invalid(format!(
+                    "light {k}: cannot place it in the equirect Voronoi diagram: {e:?}"
+                ))
+            })?;
         }
     }
     let mut labels = vec![0u32; width * height];
@@ -44,7 +50,9 @@ pub(super) fn labels(lights: &[DVec3], width: usize, height: usize) -> Result<Ve
         for i in 0..width {
             let u = (i as f64 + 0.5) / width as f64;
             let v = (j as f64 + 0.5) / height as f64;
-            let near = tri.nearest_neighbor(plane(u, v)).expect("the triangulation has vertices");
+            let near = tri
+                .nearest_neighbor(plane(u, v))
+                .expect("the triangulation has vertices");
             labels[j * width + i] = near.data().light;
         }
     }

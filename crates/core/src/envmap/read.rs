@@ -27,14 +27,30 @@ pub struct LoadReport {
 impl EnvMap {
     /// A map of one constant colour (for tests and defaults).
     pub fn constant(width: usize, height: usize, rgb: [f32; 3]) -> EnvMap {
-        EnvMap { width, height, rgb: rgb.iter().copied().cycle().take(3 * width * height).collect() }
+        EnvMap {
+            width,
+            height,
+            rgb: rgb
+                .iter()
+                .copied()
+                .cycle()
+                .take(3 * width * height)
+                .collect(),
+        }
     }
 
     /// Builds a map from interleaved RGB data, clamping negative samples to 0
     /// and refusing non-finite ones; `what` names the source in messages.
-    pub fn from_rgb(width: usize, height: usize, mut rgb: Vec<f32>, what: &str) -> Result<(EnvMap, LoadReport)> {
+    pub fn from_rgb(
+        width: usize,
+        height: usize,
+        mut rgb: Vec<f32>,
+        what: &str,
+    ) -> Result<(EnvMap, LoadReport)> {
         if width == 0 || height == 0 {
-            return Err(Error::invalid(format!("{what}: the map has no pixels ({width}x{height})")));
+            return Err(Error::invalid(format!(
+                "{what}: the map has no pixels ({width}x{height})"
+            )));
         }
         if rgb.len() != 3 * width * height {
             return Err(Error::invalid(format!(
@@ -67,7 +83,10 @@ impl EnvMap {
 
     /// Loads a `.exr` or `.hdr` lat-long map.
     pub fn load(path: &Path) -> Result<(EnvMap, LoadReport)> {
-        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
         let (w, h, rgb) = match ext.as_deref() {
             Some("exr") => read_exr(path)?,
             Some("hdr") => read_hdr(path)?,
@@ -80,7 +99,9 @@ impl EnvMap {
         };
         let what = path.display().to_string();
         EnvMap::from_rgb(w, h, rgb, &what).map_err(|e| match e {
-            Error::Invalid(m) => Error::format(path, m.trim_start_matches(&format!("{what}: ")).to_string()),
+            Error::Invalid(m) => {
+                Error::format(path, m.trim_start_matches(&format!("{what}: ")).to_string())
+            }
             e => e,
         })
     }
@@ -107,8 +128,14 @@ fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     let bytes = io::read(path)?;
     let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
         .map_err(|e| Error::format(path, format!("not a readable OpenEXR file: {e}")))?;
-    let header = meta.headers.first().ok_or_else(|| Error::format(path, "OpenEXR file has no image part"))?;
-    if matches!(header.compression, Compression::HTJ2K32 | Compression::HTJ2K256) {
+    let header = meta
+        .headers
+        .first()
+        .ok_or_else(|| Error::format(path, "OpenEXR file has no image part"))?;
+    if matches!(
+        header.compression,
+        Compression::HTJ2K32 | Compression::HTJ2K256
+    ) {
         return Err(Error::format(
             path,
             format!(
@@ -118,12 +145,19 @@ fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
             ),
         ));
     }
-    let names: Vec<String> = header.channels.list.iter().map(|c| c.name.to_string()).collect();
+    let names: Vec<String> = header
+        .channels
+        .list
+        .iter()
+        .map(|c| c.name.to_string())
+        .collect();
     for c in ["R", "G", "B"] {
         if !names.iter().any(|n| n == c) {
             return Err(Error::format(
                 path,
-                format!("OpenEXR file has no {c} channel (channels: {names:?}); expected an RGB lat-long map"),
+                format!(
+                    "OpenEXR file has no {c} channel (channels: {names:?}); expected an RGB lat-long map"
+                ),
             ));
         }
     }
@@ -139,7 +173,11 @@ fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     )
     .map_err(|e| Error::format(path, format!("cannot decode OpenEXR pixels: {e}")))?;
     let size = image.layer_data.size;
-    Ok((size.width(), size.height(), image.layer_data.channel_data.pixels.1))
+    Ok((
+        size.width(),
+        size.height(),
+        image.layer_data.channel_data.pixels.1,
+    ))
 }
 
 fn read_hdr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {

@@ -65,7 +65,11 @@ pub fn radiance(coeffs: &[f64; 9], d: DVec3) -> f64 {
 /// Its solution is `l = max(0, l0 + A^T mu)` for the 9 multipliers `mu` that
 /// solve `eps mu + A max(0, l0 + A^T mu) = c`; that monotone 9-dimensional
 /// equation is solved by a damped semismooth Newton method.
-pub fn sh_to_light_vector(coeffs: &[f64; 9], directions: &[DVec3], solid_angles: &[f64]) -> Result<Vec<f32>> {
+pub fn sh_to_light_vector(
+    coeffs: &[f64; 9],
+    directions: &[DVec3],
+    solid_angles: &[f64],
+) -> Result<Vec<f32>> {
     let n = directions.len();
     if n == 0 || solid_angles.len() != n {
         return Err(Error::invalid(format!(
@@ -75,22 +79,36 @@ pub fn sh_to_light_vector(coeffs: &[f64; 9], directions: &[DVec3], solid_angles:
         )));
     }
     if let Some(k) = coeffs.iter().position(|c| !c.is_finite()) {
-        return Err(Error::invalid(format!("SH coefficient {k} is not finite ({})", coeffs[k])));
+        return Err(Error::invalid(format!(
+            "SH coefficient {k} is not finite ({})",
+            coeffs[k]
+        )));
     }
     let a: Vec<[f64; 9]> = directions
         .iter()
         .zip(solid_angles)
         .map(|(d, w)| dpr_basis(world_to_dpr(d.normalize())).map(|b| b * w))
         .collect();
-    let l0: Vec<f64> = directions.iter().map(|d| radiance(coeffs, *d).max(0.0)).collect();
-    let diag: f64 = a.iter().map(|r| r.iter().map(|v| v * v).sum::<f64>()).sum::<f64>() / 9.0;
+    let l0: Vec<f64> = directions
+        .iter()
+        .map(|d| radiance(coeffs, *d).max(0.0))
+        .collect();
+    let diag: f64 = a
+        .iter()
+        .map(|r| r.iter().map(|v| v * v).sum::<f64>())
+        .sum::<f64>()
+        / 9.0;
     let eps = 1e-6 * diag.max(f64::MIN_POSITIVE);
     let lights = |mu: &[f64; 9]| -> Vec<f64> {
-        a.iter().zip(&l0).map(|(r, l0)| (l0 + (0..9).map(|k| r[k] * mu[k]).sum::<f64>()).max(0.0)).collect()
+        a.iter()
+            .zip(&l0)
+            .map(|(r, l0)| (l0 + (0..9).map(|k| r[k] * mu[k]).sum::<f64>()).max(0.0))
+            .collect()
     };
     // phi is the convex function whose gradient is the equation's residual.
     let phi = |mu: &[f64; 9], l: &[f64]| -> f64 {
-        0.5 * eps * mu.iter().map(|m| m * m).sum::<f64>() + 0.5 * l.iter().map(|v| v * v).sum::<f64>()
+        0.5 * eps * mu.iter().map(|m| m * m).sum::<f64>()
+            + 0.5 * l.iter().map(|v| v * v).sum::<f64>()
             - mu.iter().zip(coeffs).map(|(m, c)| m * c).sum::<f64>()
     };
     let residual = |mu: &[f64; 9], l: &[f64]| -> [f64; 9] {
@@ -142,7 +160,9 @@ pub fn sh_to_light_vector(coeffs: &[f64; 9], directions: &[DVec3], solid_angles:
 /// Solves `m x = b` for a symmetric positive definite 9x9 `m` (Cholesky).
 fn solve_spd(mut m: [[f64; 9]; 9], mut b: [f64; 9]) -> [f64; 9] {
     for j in 0..9 {
-        let d = (m[j][j] - (0..j).map(|k| m[j][k] * m[j][k]).sum::<f64>()).max(f64::MIN_POSITIVE).sqrt();
+        let d = (m[j][j] - (0..j).map(|k| m[j][k] * m[j][k]).sum::<f64>())
+            .max(f64::MIN_POSITIVE)
+            .sqrt();
         m[j][j] = d;
         for i in j + 1..9 {
             m[i][j] = (m[i][j] - (0..j).map(|k| m[i][k] * m[j][k]).sum::<f64>()) / d;

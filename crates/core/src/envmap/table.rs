@@ -70,16 +70,22 @@ impl CellTable {
         rotate_deg: f64,
     ) -> Result<CellTable> {
         if directions.is_empty() {
-            return Err(Error::invalid("cannot build a cell table for a rig with no lights"));
+            return Err(Error::invalid(
+                "cannot build a cell table for a rig with no lights",
+            ));
         }
         if width == 0 || height == 0 {
-            return Err(Error::invalid(format!("environment map size {width}x{height} has no pixels")));
+            return Err(Error::invalid(format!(
+                "environment map size {width}x{height} has no pixels"
+            )));
         }
         if directions.len() > u32::MAX as usize || width > u32::MAX as usize {
             return Err(Error::invalid("too many lights or pixels for a cell table"));
         }
         if !rotate_deg.is_finite() {
-            return Err(Error::invalid(format!("rotation {rotate_deg} is not a finite angle")));
+            return Err(Error::invalid(format!(
+                "rotation {rotate_deg} is not a finite angle"
+            )));
         }
         let lights: Vec<DVec3> = directions
             .iter()
@@ -87,7 +93,9 @@ impl CellTable {
             .map(|(k, d)| {
                 let len = d.length();
                 if !len.is_finite() || len < 1e-12 {
-                    Err(Error::invalid(format!("light {k} has no direction ({d:?})")))
+                    Err(Error::invalid(format!(
+                        "light {k} has no direction ({d:?})"
+                    )))
                 } else {
                     Ok(rotate_about_y(*d / len, -rotate_deg))
                 }
@@ -100,7 +108,13 @@ impl CellTable {
         Ok(Self::from_labels(&lights, &labels, width, height, mode))
     }
 
-    fn from_labels(lights: &[DVec3], labels: &[u32], width: usize, height: usize, mode: CellMode) -> CellTable {
+    fn from_labels(
+        lights: &[DVec3],
+        labels: &[u32],
+        width: usize,
+        height: usize,
+        mode: CellMode,
+    ) -> CellTable {
         let n = lights.len();
         let mut runs = Vec::new();
         let mut row_start = Vec::with_capacity(height + 1);
@@ -113,7 +127,11 @@ impl CellTable {
             for i in 1..=width {
                 if i == width || row[i] != row[start] {
                     let light = row[start];
-                    runs.push(Run { start: start as u32, end: i as u32, light });
+                    runs.push(Run {
+                        start: start as u32,
+                        end: i as u32,
+                        light,
+                    });
                     solid_angle[light as usize] += w * (i - start) as f64;
                     start = i;
                 }
@@ -122,9 +140,22 @@ impl CellTable {
         row_start.push(runs.len());
         let empty = (0..n)
             .filter(|&k| solid_angle[k] == 0.0)
-            .map(|k| EmptyCell { light: k, pixel: direction_pixel(lights[k], width, height) })
+            .map(|k| EmptyCell {
+                light: k,
+                pixel: direction_pixel(lights[k], width, height),
+            })
             .collect();
-        CellTable { width, height, n_lights: n, mode, lights: lights.to_vec(), runs, row_start, solid_angle, empty }
+        CellTable {
+            width,
+            height,
+            n_lights: n,
+            mode,
+            lights: lights.to_vec(),
+            runs,
+            row_start,
+            solid_angle,
+            empty,
+        }
     }
 
     /// Map width in pixels.
@@ -182,7 +213,9 @@ impl CellTable {
             )));
         }
         if !exposure_ev.is_finite() {
-            return Err(Error::invalid(format!("exposure {exposure_ev} EV is not finite")));
+            return Err(Error::invalid(format!(
+                "exposure {exposure_ev} EV is not finite"
+            )));
         }
         let mut acc = vec![[0.0f64; 3]; self.n_lights];
         let row_len = 3 * self.width;
@@ -206,9 +239,20 @@ impl CellTable {
             let (mean, scale) = if self.solid_angle[k] > 0.0 {
                 (*acc, gain / self.solid_angle[k])
             } else {
-                let cell = self.empty.iter().find(|e| e.light == k).expect("empty cells are listed");
+                let cell = self
+                    .empty
+                    .iter()
+                    .find(|e| e.light == k)
+                    .expect("empty cells are listed");
                 let p = 3 * (cell.pixel.1 * self.width + cell.pixel.0);
-                ([map.rgb[p] as f64, map.rgb[p + 1] as f64, map.rgb[p + 2] as f64], gain)
+                (
+                    [
+                        map.rgb[p] as f64,
+                        map.rgb[p + 1] as f64,
+                        map.rgb[p + 2] as f64,
+                    ],
+                    gain,
+                )
             };
             out.r[k] = (mean[0] * scale) as f32;
             out.g[k] = (mean[1] * scale) as f32;
@@ -247,48 +291,63 @@ fn sum_rgb(px: &[f32]) -> [f32; 3] {
 fn sphere_labels(lights: &[DVec3], width: usize, height: usize) -> Vec<u32> {
     const TILE: usize = 16;
     let mut labels = vec![0u32; width * height];
-    labels.par_chunks_mut(width * TILE).enumerate().for_each(|(tj, band)| {
-        let j0 = tj * TILE;
-        let rows = band.len() / width;
-        let mut candidates = Vec::new();
-        for i0 in (0..width).step_by(TILE) {
-            let cols = TILE.min(width - i0);
-            let dirs = |f: &mut dyn FnMut(usize, usize, DVec3)| {
-                for dj in 0..rows {
-                    for di in 0..cols {
-                        f(di, dj, pixel_direction(i0 + di, j0 + dj, width, height));
+    labels
+        .par_chunks_mut(width * TILE)
+        .enumerate()
+        .for_each(|(tj, band)| {
+            let j0 = tj * TILE;
+            let rows = band.len() / width;
+            let mut candidates = Vec::new();
+            for i0 in (0..width).step_by(TILE) {
+                let cols = TILE.min(width - i0);
+                let dirs = |f: &mut dyn FnMut(usize, usize, DVec3)| {
+                    for dj in 0..rows {
+                        for di in 0..cols {
+                            f(di, dj, pixel_direction(i0 + di, j0 + dj, width, height));
+                        }
                     }
+                };
+                let mut sum = DVec3::ZERO;
+                dirs(&mut |_, _, d| sum += d);
+                let c = if sum.length() > 1e-9 {
+                    sum.normalize()
+                } else {
+                    pixel_direction(i0, j0, width, height)
+                };
+                let mut cos_r = 1.0f64;
+                dirs(&mut |_, _, d| cos_r = cos_r.min(d.dot(c)));
+                let r = cos_r.clamp(-1.0, 1.0).acos();
+                let d_near = lights
+                    .iter()
+                    .map(|l| l.dot(c))
+                    .fold(-1.0f64, f64::max)
+                    .clamp(-1.0, 1.0)
+                    .acos();
+                let reach = d_near + 2.0 * r + 1e-9;
+                candidates.clear();
+                if reach >= std::f64::consts::PI {
+                    candidates.extend(0..lights.len() as u32);
+                } else {
+                    let cos_reach = reach.cos();
+                    candidates.extend(
+                        (0..lights.len() as u32)
+                            .filter(|&k| lights[k as usize].dot(c) >= cos_reach),
+                    );
                 }
-            };
-            let mut sum = DVec3::ZERO;
-            dirs(&mut |_, _, d| sum += d);
-            let c = if sum.length() > 1e-9 { sum.normalize() } else { pixel_direction(i0, j0, width, height) };
-            let mut cos_r = 1.0f64;
-            dirs(&mut |_, _, d| cos_r = cos_r.min(d.dot(c)));
-            let r = cos_r.clamp(-1.0, 1.0).acos();
-            let d_near = lights.iter().map(|l| l.dot(c)).fold(-1.0f64, f64::max).clamp(-1.0, 1.0).acos();
-            let reach = d_near + 2.0 * r + 1e-9;
-            candidates.clear();
-            if reach >= std::f64::consts::PI {
-                candidates.extend(0..lights.len() as u32);
-            } else {
-                let cos_reach = reach.cos();
-                candidates.extend((0..lights.len() as u32).filter(|&k| lights[k as usize].dot(c) >= cos_reach));
+                dirs(&mut |di, dj, d| {
+                    let mut best = candidates[0];
+                    let mut best_dot = f64::NEG_INFINITY;
+                    for &k in &candidates {
+                        let dot = lights[k as usize].dot(d);
+                        if dot > best_dot {
+                            best_dot = dot;
+                            best = k;
+                        }
+                    }
+                    band[dj * width + i0 + di] = best;
+                });
             }
-            dirs(&mut |di, dj, d| {
-                let mut best = candidates[0];
-                let mut best_dot = f64::NEG_INFINITY;
-                for &k in &candidates {
-                    let dot = lights[k as usize].dot(d);
-                    if dot > best_dot {
-                        best_dot = dot;
-                        best = k;
-                    }
-                }
-                band[dj * width + i0 + di] = best;
-            });
-        }
-    });
+        });
     labels
 }
 
