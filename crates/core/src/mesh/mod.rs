@@ -26,7 +26,7 @@ pub mod sparse;
 
 pub use gltf_io::{load_gltf, save_glb, save_gltf, save_mesh};
 pub use laplacian::{cotangent_laplacian, uniform_laplacian};
-// pub use projection::BlendshapeProjector;
+pub use projection::BlendshapeProjector;
 pub use sparse::CsrMatrix;
 
 use crate::{Error, Result};
