@@ -86,7 +86,10 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
             .map(Vec2::from)
             .collect();
         if uvs.len() != n {
-            return Err(fmt(at(&format!("TEXCOORD_0 has {} UVs for {n} vertices", uvs.len()))));
+            return Err(fmt(at(&format!(
+                "TEXCOORD_0 has {} UVs for {n} vertices",
+                uvs.len()
+            ))));
         }
 
         let local: Vec<u32> = match prim.indices() {
@@ -97,7 +100,7 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
                 .collect(),
             None => (0..n as u32).collect(),
         };
-        if local.len() % 3 != 0 {
+        if !local.len().is_multiple_of(3) {
             return Err(fmt(at(&format!(
                 "indices: {} indices is not a multiple of 3",
                 local.len()
@@ -108,13 +111,11 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
                 "indices: index {i} out of range ({n} vertices)"
             ))));
         }
-        mesh.triangles.extend(local.chunks_exact(3).map(|c| {
-            [
-                c[0] + base as u32,
-                c[1] + base as u32,
-                c[2] + base as u32,
-            ]
-        }));
+        mesh.triangles.extend(
+            local
+                .chunks_exact(3)
+                .map(|c| [c[0] + base as u32, c[1] + base as u32, c[2] + base as u32]),
+        );
 
         // Morph targets.
         let targets: Vec<gltf::mesh::MorphTarget<'_>> = prim.morph_targets().collect();
@@ -228,14 +229,13 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
         }
     }
 
-    mesh.validate_for(path)
-        .map_err(|e| match e {
-            Error::Format { path, message } => Error::Format {
-                path,
-                message: format!("mesh {mesh_name:?}: {message}"),
-            },
-            e => e,
-        })?;
+    mesh.validate_for(path).map_err(|e| match e {
+        Error::Format { path, message } => Error::Format {
+            path,
+            message: format!("mesh {mesh_name:?}: {message}"),
+        },
+        e => e,
+    })?;
     Ok(mesh)
 }
 
@@ -256,9 +256,7 @@ fn expect_type(
     Ok(())
 }
 
-fn target_names(
-    extras: &gltf::json::Extras,
-) -> Option<std::result::Result<Vec<String>, String>> {
+fn target_names(extras: &gltf::json::Extras) -> Option<std::result::Result<Vec<String>, String>> {
     let raw = extras.as_ref()?;
     let v: Value = serde_json::from_str(raw.get()).ok()?;
     let names = v.get("targetNames")?;
@@ -274,7 +272,10 @@ fn load_buffers(path: &Path, gltf: &gltf::Gltf) -> Result<Vec<Vec<u8>>> {
         let bi = buffer.index();
         let data = match buffer.source() {
             gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
-                Error::format(path, format!("buffer {bi}: refers to a missing GLB BIN chunk"))
+                Error::format(
+                    path,
+                    format!("buffer {bi}: refers to a missing GLB BIN chunk"),
+                )
             })?,
             gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
                 let (_, payload) = uri.split_once(";base64,").ok_or_else(|| {
@@ -321,11 +322,11 @@ pub fn save_glb(mesh: &Mesh, path: &Path) -> Result<()> {
     mesh.validate()?;
     let (doc, bin) = build_document(mesh, None);
     let mut json = serde_json::to_vec(&doc).expect("glTF JSON serialises");
-    while json.len() % 4 != 0 {
+    while !json.len().is_multiple_of(4) {
         json.push(b' ');
     }
     let mut bin = bin;
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + json.len() + 8 + bin.len();
@@ -376,7 +377,7 @@ fn build_document(mesh: &Mesh, uri: Option<String>) -> (Value, Vec<u8>) {
                     kind: &str,
                     minmax: Option<(Vec3, Vec3)>|
      -> usize {
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         let view = views.len();
@@ -394,9 +395,8 @@ fn build_document(mesh: &Mesh, uri: Option<String>) -> (Value, Vec<u8>) {
         accessors.push(acc);
         accessors.len() - 1
     };
-    let f32_bytes = |v: &mut dyn Iterator<Item = f32>| -> Vec<u8> {
-        v.flat_map(|x| x.to_le_bytes()).collect()
-    };
+    let f32_bytes =
+        |v: &mut dyn Iterator<Item = f32>| -> Vec<u8> { v.flat_map(|x| x.to_le_bytes()).collect() };
     let bounds = |v: &[Vec3]| {
         v.iter().fold(
             (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
@@ -552,11 +552,16 @@ mod tests {
     fn sample() -> Mesh {
         let mut m = procedural::ellipsoid(Vec3::new(80.0, 115.0, 100.0), 6, 8);
         let n = m.n_vertices();
-        let d1: Vec<Vec3> = m.positions.iter().map(|p| Vec3::new(0.0, -0.1 * p.y, 0.0)).collect();
+        let d1: Vec<Vec3> = m
+            .positions
+            .iter()
+            .map(|p| Vec3::new(0.0, -0.1 * p.y, 0.0))
+            .collect();
         let d2: Vec<Vec3> = (0..n).map(|i| Vec3::splat(i as f32 * 0.01)).collect();
         m.add_morph_target("jawOpen", d1).unwrap();
         m.add_morph_target("eyeBlinkLeft", d2).unwrap();
-        m.set_face_weight((0..n).map(|i| (i % 2) as f32).collect()).unwrap();
+        m.set_face_weight((0..n).map(|i| (i % 2) as f32).collect())
+            .unwrap();
         m
     }
 
@@ -623,7 +628,10 @@ mod tests {
         })
         .unwrap_err()
         .to_string();
-        assert!(e.contains("targetNames") && e.contains("2 morph targets"), "{e}");
+        assert!(
+            e.contains("targetNames") && e.contains("2 morph targets"),
+            "{e}"
+        );
 
         let e = load_edited("notri.gltf", |v| {
             v["meshes"][0]["primitives"][0]["mode"] = json!(1);
@@ -655,7 +663,10 @@ mod tests {
         ));
         io::write_atomic(&p, &serde_json::to_vec(&doc).unwrap()).unwrap();
         let e = load_gltf(&p).unwrap_err().to_string();
-        assert!(e.contains("baduv.gltf") && e.contains("TEXCOORD_0") && e.contains("vertex 3"), "{e}");
+        assert!(
+            e.contains("baduv.gltf") && e.contains("TEXCOORD_0") && e.contains("vertex 3"),
+            "{e}"
+        );
 
         let mut m = sample();
         m.triangles[0][1] = 100_000;
@@ -674,7 +685,10 @@ mod tests {
         let p = tmp("garbage.glb");
         io::write_atomic(&p, b"not a gltf").unwrap();
         let e = load_gltf(&p).unwrap_err().to_string();
-        assert!(e.contains("garbage.glb") && e.contains("not a valid glTF"), "{e}");
+        assert!(
+            e.contains("garbage.glb") && e.contains("not a valid glTF"),
+            "{e}"
+        );
         cleanup(&["baduv.gltf", "badidx.gltf", "missing.glb", "garbage.glb"]);
     }
 }

@@ -92,7 +92,8 @@ impl Mesh {
     /// `[0, 1]`, indices in range, morph targets and face weight of the right
     /// length and finite. The error names the field and the first bad element.
     pub fn validate(&self) -> Result<()> {
-        self.check().map_err(|m| Error::invalid(format!("mesh: {m}")))
+        self.check()
+            .map_err(|m| Error::invalid(format!("mesh: {m}")))
     }
 
     /// [`Mesh::validate`] with errors tied to a file (used by the readers).
@@ -240,12 +241,7 @@ mod tests {
 
     fn quad() -> Mesh {
         Mesh::new(
-            vec![
-                Vec3::ZERO,
-                Vec3::X,
-                Vec3::new(1.0, 1.0, 0.0),
-                Vec3::Y,
-            ],
+            vec![Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y],
             vec![
                 Vec2::new(0.0, 1.0),
                 Vec2::new(1.0, 1.0),
@@ -280,7 +276,9 @@ mod tests {
         assert!(e.contains("triangle 1") && e.contains("vertex 7"), "{e}");
 
         let mut m = quad();
-        let e = m.add_morph_target("jawOpen", vec![Vec3::ZERO; 3]).unwrap_err();
+        let e = m
+            .add_morph_target("jawOpen", vec![Vec3::ZERO; 3])
+            .unwrap_err();
         assert!(e.to_string().contains("jawOpen"), "{e}");
         let e = m.set_face_weight(vec![1.0; 5]).unwrap_err().to_string();
         assert!(e.contains("_FACE_WEIGHT"), "{e}");

@@ -46,7 +46,10 @@ pub fn grid(nx: usize, ny: usize, width: f32, height: f32) -> Mesh {
 ///
 /// Panics when `rings < 2` or `segments < 3`.
 pub fn ellipsoid(radii: Vec3, rings: usize, segments: usize) -> Mesh {
-    assert!(rings >= 2 && segments >= 3, "ellipsoid: need rings >= 2, segments >= 3");
+    assert!(
+        rings >= 2 && segments >= 3,
+        "ellipsoid: need rings >= 2, segments >= 3"
+    );
     let cols = segments + 1;
     let mut positions = Vec::with_capacity((rings + 1) * cols);
     let mut uvs = Vec::with_capacity(positions.capacity());
@@ -56,7 +59,11 @@ pub fn ellipsoid(radii: Vec3, rings: usize, segments: usize) -> Mesh {
         for s in 0..=segments {
             let u = s as f32 / segments as f32;
             let phi = 2.0 * PI * (u - 0.5);
-            let d = Vec3::new(theta.sin() * phi.sin(), theta.cos(), theta.sin() * phi.cos());
+            let d = Vec3::new(
+                theta.sin() * phi.sin(),
+                theta.cos(),
+                theta.sin() * phi.cos(),
+            );
             positions.push(d * radii);
             uvs.push(Vec2::new(u, v));
         }
@@ -107,14 +114,20 @@ mod tests {
             |(lo, hi), p| (lo.min(*p), hi.max(*p)),
         );
         let size = hi - lo;
-        assert!((size - Vec3::new(160.0, 230.0, 200.0)).abs().max_element() < 1.0, "{size}");
+        assert!(
+            (size - Vec3::new(160.0, 230.0, 200.0)).abs().max_element() < 1.0,
+            "{size}"
+        );
         for t in &m.triangles {
             let p = t.map(|i| m.positions[i as usize]);
             let n = (p[1] - p[0]).cross(p[2] - p[0]);
             let c = (p[0] + p[1] + p[2]) / 3.0;
-            assert!(n.length() > 0.0 && n.dot(c) > 0.0, "triangle {t:?} faces inwards");
+            assert!(
+                n.length() > 0.0 && n.dot(c) > 0.0,
+                "triangle {t:?} faces inwards"
+            );
         }
-        assert!(m.face_weight.as_ref().unwrap().iter().any(|&w| w == 1.0));
+        assert!(m.face_weight.as_ref().unwrap().contains(&1.0));
         m.validate().unwrap();
     }
 

@@ -99,7 +99,10 @@ impl BlendshapeProjector {
         let mut columns = Vec::with_capacity(deltas.len() + 1);
         columns.push(flat(neutral));
         columns.extend(deltas.iter().map(|(_, d)| flat(d)));
-        if let Some(j) = columns.iter().position(|c| c.iter().any(|x| !x.is_finite())) {
+        if let Some(j) = columns
+            .iter()
+            .position(|c| c.iter().any(|x| !x.is_finite()))
+        {
             return Err(Error::invalid(if j == 0 {
                 "blendshape projection: the neutral shape is not finite".to_string()
             } else {
@@ -287,7 +290,10 @@ mod tests {
     }
 
     fn max_dist(a: &[Vec3], b: &[Vec3]) -> f32 {
-        a.iter().zip(b).map(|(x, y)| x.distance(*y)).fold(0.0, f32::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| x.distance(*y))
+            .fold(0.0, f32::max)
     }
 
     #[test]
@@ -322,14 +328,26 @@ mod tests {
             .collect();
         let vb = p.project(&v).unwrap();
         let res: Vec<Vec3> = v.iter().zip(&vb).map(|(a, b)| *a - *b).collect();
-        let res_norm: f64 = res.iter().map(|r| r.length_squared() as f64).sum::<f64>().sqrt();
+        let res_norm: f64 = res
+            .iter()
+            .map(|r| r.length_squared() as f64)
+            .sum::<f64>()
+            .sqrt();
         assert!(res_norm > 1.0);
         let mut cols: Vec<&[Vec3]> = vec![&m.positions];
         cols.extend(m.morph_targets.iter().map(|t| t.deltas.as_slice()));
         for c in cols {
             let d: f64 = c.iter().zip(&res).map(|(a, b)| a.dot(*b) as f64).sum();
-            let cn: f64 = c.iter().map(|a| a.length_squared() as f64).sum::<f64>().sqrt();
-            assert!(d.abs() / (cn * res_norm) < 1e-5, "cosine {}", d / (cn * res_norm));
+            let cn: f64 = c
+                .iter()
+                .map(|a| a.length_squared() as f64)
+                .sum::<f64>()
+                .sqrt();
+            assert!(
+                d.abs() / (cn * res_norm) < 1e-5,
+                "cosine {}",
+                d / (cn * res_norm)
+            );
         }
         // Idempotent.
         assert!(max_dist(&vb, &p.project(&vb).unwrap()) < 1e-3);
@@ -349,7 +367,8 @@ mod tests {
             .collect();
         m.add_morph_target("combo", comb).unwrap();
         m.add_morph_target("nearJaw", near).unwrap();
-        m.add_morph_target("nothing", vec![Vec3::ZERO; m.n_vertices()]).unwrap();
+        m.add_morph_target("nothing", vec![Vec3::ZERO; m.n_vertices()])
+            .unwrap();
         let p = BlendshapeProjector::new(&m).unwrap();
         assert_eq!(p.rank(), 4);
         let names: Vec<_> = p.dropped().iter().map(|d| d.name.as_str()).collect();

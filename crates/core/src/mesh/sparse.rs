@@ -126,7 +126,9 @@ impl CsrMatrix {
 
     /// The sum of each row.
     pub fn row_sums(&self) -> Vec<f32> {
-        (0..self.n_rows).map(|i| self.row(i).map(|(_, v)| v).sum()).collect()
+        (0..self.n_rows)
+            .map(|i| self.row(i).map(|(_, v)| v).sum())
+            .collect()
     }
 }
 
@@ -136,12 +138,9 @@ mod tests {
 
     #[test]
     fn triplets_sum_and_multiply() {
-        let a = CsrMatrix::from_triplets(
-            2,
-            3,
-            [(1, 2, 1.0), (0, 0, 2.0), (1, 2, 0.5), (1, 0, -1.0)],
-        )
-        .unwrap();
+        let a =
+            CsrMatrix::from_triplets(2, 3, [(1, 2, 1.0), (0, 0, 2.0), (1, 2, 0.5), (1, 0, -1.0)])
+                .unwrap();
         assert_eq!(a.nnz(), 3);
         assert_eq!(a.get(1, 2), 1.5);
         assert_eq!(a.get(0, 1), 0.0);
