@@ -691,4 +691,39 @@ mod tests {
         );
         cleanup(&["baduv.gltf", "badidx.gltf", "missing.glb", "garbage.glb"]);
     }
+
+    #[test]
+    fn primitives_are_merged() {
+        let m = sample();
+        let n = m.n_vertices() as u32;
+        // The same primitive twice: vertices repeated, indices offset.
+        let two = load_edited("two.gltf", |v| {
+            let p = v["meshes"][0]["primitives"][0].clone();
+            v["meshes"][0]["primitives"] = json!([p.clone(), p]);
+        })
+        .unwrap();
+        assert_eq!(two.n_vertices(), 2 * m.n_vertices());
+        assert_eq!(
+            two.triangles[m.n_triangles()],
+            m.triangles[0].map(|i| i + n)
+        );
+        assert_eq!(two.morph_targets[1].deltas.len(), two.n_vertices());
+        assert_eq!(two.face_weight.as_ref().unwrap().len(), two.n_vertices());
+        // A second primitive without the face weight is refused.
+        let e = load_edited("partial.gltf", |v| {
+            let mut p = v["meshes"][0]["primitives"][0].clone();
+            p["attributes"]
+                .as_object_mut()
+                .unwrap()
+                .remove("_FACE_WEIGHT");
+            v["meshes"][0]["primitives"].as_array_mut().unwrap().push(p);
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("_FACE_WEIGHT") && e.contains("primitive 1"),
+            "{e}"
+        );
+        cleanup(&["two.gltf", "partial.gltf"]);
+    }
 }

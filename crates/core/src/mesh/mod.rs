@@ -24,6 +24,7 @@ pub mod procedural;
 pub mod projection;
 pub mod sparse;
 
+pub use face_weight::{load_face_weight, save_face_weight};
 pub use gltf_io::{load_gltf, save_glb, save_gltf, save_mesh};
 pub use laplacian::{cotangent_laplacian, uniform_laplacian};
 pub use projection::BlendshapeProjector;
