@@ -22,6 +22,9 @@ enum Command {
     /// A capture schedule of group-light frames, as JSON Lines, for a stage
     /// controller to play.
     Plan(cmd::plan::PlanArgs),
+    /// Renders a scene file (one frame of primitives) from a rig camera with
+    /// the CPU reference ray marcher and writes a PNG.
+    RenderScene(cmd::render_scene::RenderSceneArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -29,6 +32,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Lights(args) => cmd::lights::run(args),
         Command::Plan(args) => cmd::plan::run(args),
+        Command::RenderScene(args) => cmd::render_scene::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

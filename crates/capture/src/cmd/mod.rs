@@ -2,3 +2,4 @@
 
 pub mod lights;
 pub mod plan;
+pub mod render_scene;
