@@ -30,18 +30,29 @@ use std::sync::Mutex;
 /// thousands of samples add into each.
 pub(crate) type PrimGrad = [f64; 15];
 
+/// One running task's gradients, counters and march buffers (kept with the
+/// gradient buffer so that no task allocates per chunk of rays).
 pub(crate) struct GradBuf {
     pub voxels: Vec<f32>,
     pub prims: Vec<PrimGrad>,
     pub stats: Stats,
+    scratch: Scratch,
+    events: Vec<Event>,
 }
 
 impl GradBuf {
     fn new(n_voxels: usize, n_prim: usize) -> Self {
+        // Written (not calloc'd): pages first read as the shared zero page
+        // and then written take a copy-on-write fault with a TLB shootdown
+        // each, which cost more than the gradients themselves.
+        let mut voxels = Vec::with_capacity(n_voxels);
+        voxels.resize(n_voxels, 0.0f32);
         GradBuf {
-            voxels: vec![0.0; n_voxels],
+            voxels,
             prims: vec![[0.0; 15]; n_prim],
             stats: Stats::default(),
+            scratch: Scratch::default(),
+            events: Vec::new(),
         }
     }
 }
@@ -121,8 +132,8 @@ pub(crate) fn backward(
                 .unwrap()
                 .pop()
                 .unwrap_or_else(|| GradBuf::new(s.voxels.len(), n_prim));
-            let mut scratch = Scratch::default();
-            let mut events = Vec::new();
+            let mut scratch = std::mem::take(&mut buf.scratch);
+            let mut events = std::mem::take(&mut buf.events);
             for (i, ray) in rays.iter().enumerate() {
                 let gr = Vec3::from_slice(&g_rgb[3 * i..3 * i + 3]);
                 if gr == Vec3::ZERO && g_a[i] == 0.0 {
@@ -132,6 +143,8 @@ pub(crate) fn backward(
                 let acc = march(ray, s, &mut scratch, &mut buf.stats, |e| events.push(*e));
                 ray_backward(&events, acc.saturated(), gr, g_a[i], s, &mut buf);
             }
+            buf.scratch = scratch;
+            buf.events = events;
             pool.lock().unwrap().push(buf);
         });
     let mut bufs = pool.into_inner().unwrap();

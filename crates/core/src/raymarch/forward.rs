@@ -197,11 +197,10 @@ pub(crate) fn forward(rays: &[ModelRay], s: &Prepared) -> (Vec<f32>, Vec<f32>, S
         .par_chunks_mut(3 * CHUNK)
         .zip(alpha.par_chunks_mut(CHUNK))
         .zip(rays.par_chunks(CHUNK))
-        .map(|((rgb, alpha), rays)| {
-            let mut scratch = Scratch::default();
+        .map_init(Scratch::default, |scratch, ((rgb, alpha), rays)| {
             let mut stats = Stats::default();
             for (i, ray) in rays.iter().enumerate() {
-                let acc = march(ray, s, &mut scratch, &mut stats, |_| {});
+                let acc = march(ray, s, scratch, &mut stats, |_| {});
                 rgb[3 * i..3 * i + 3].copy_from_slice(&acc.rgb.to_array());
                 alpha[i] = acc.alpha;
             }

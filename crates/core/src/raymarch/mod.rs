@@ -273,10 +273,21 @@ pub fn validate(pose: &HeadPose, volume: &Volume, opts: &MarchOptions) -> Result
         }
     }
     let per = volume.m * volume.m * volume.m * 4;
+    // Blocks checked without branching (so the check vectorises), then the
+    // first bad block searched for the value to report.
+    const BLOCK: usize = 1 << 16;
+    let ok = |v: &f32| *v >= 0.0 && *v <= f32::MAX;
     let bad = volume
         .voxels
-        .par_iter()
-        .position_first(|v| !(v.is_finite() && *v >= 0.0));
+        .par_chunks(BLOCK)
+        .position_first(|c| !c.iter().fold(true, |all, v| all & ok(v)))
+        .map(|b| {
+            b * BLOCK
+                + volume.voxels[b * BLOCK..]
+                    .iter()
+                    .position(|v| !ok(v))
+                    .unwrap()
+        });
     if let Some(at) = bad {
         let (prim, rest) = (at / per, at % per);
         return Err(Error::invalid(format!(

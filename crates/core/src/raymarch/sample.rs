@@ -121,7 +121,8 @@ impl Corners {
             if f > 0.0 && f < hi {
                 dfdy[k] = half;
             }
-            let lo = (fc.floor() as usize).min(m - 1);
+            // fc >= 0, so truncation is floor (and needs no libm call).
+            let lo = (fc as usize).min(m - 1);
             i0[k] = lo;
             i1[k] = (lo + 1).min(m - 1);
             frac[k] = fc - lo as f32;
