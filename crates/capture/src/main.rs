@@ -26,6 +26,9 @@ enum Command {
     /// cameras of a Multiface KRT file (`--from-krt KRT --size WxH`) with the
     /// stage's lights or those of `--lights RIG.json`.
     Rig(cmd::rig::RigArgs),
+    /// Renders a scene file (one frame of primitives) from a rig camera with
+    /// the CPU reference ray marcher and writes a PNG.
+    RenderScene(cmd::render_scene::RenderSceneArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +37,7 @@ fn main() -> std::process::ExitCode {
         Command::Lights(args) => cmd::lights::run(args),
         Command::Plan(args) => cmd::plan::run(args),
         Command::Rig(args) => cmd::rig::run(args),
+        Command::RenderScene(args) => cmd::render_scene::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
