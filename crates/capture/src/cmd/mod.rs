@@ -2,5 +2,5 @@
 
 pub mod lights;
 pub mod plan;
-pub mod rig;
 pub mod render_scene;
+pub mod rig;

@@ -84,6 +84,38 @@ pub fn rodrigues(r: Vec3) -> Mat3 {
     Mat3::IDENTITY + k * s + k * k * c
 }
 
+/// Chains a gradient with respect to the entries of `R = rodrigues(v)` to `v`:
+/// returns `dL/dv_k = sum_ij grad_r_ij dR_ij/dv_k`, using
+/// `dR/dv_k = (v_k [v]x + [v x ((I - R) e_k)]x) R / |v|^2` (Gallego and
+/// Yezzi 2015), and `[e_k]x` at `v = 0`.
+pub fn rodrigues_backward(v: Vec3, grad_r: Mat3) -> Vec3 {
+    let theta2 = v.length_squared();
+    let mut out = Vec3::ZERO;
+    let r = rodrigues(v);
+    for k in 0..3 {
+        let e = Vec3::AXES[k];
+        let dr = if theta2 < 1e-12 {
+            skew(e)
+        } else {
+            (skew(v) * v[k] + skew(v.cross((Mat3::IDENTITY - r) * e))) * r / theta2
+        };
+        out[k] = dot_mat(dr, grad_r);
+    }
+    out
+}
+
+fn skew(v: Vec3) -> Mat3 {
+    Mat3::from_cols(
+        Vec3::new(0.0, v.z, -v.y),
+        Vec3::new(-v.z, 0.0, v.x),
+        Vec3::new(v.y, -v.x, 0.0),
+    )
+}
+
+fn dot_mat(a: Mat3, b: Mat3) -> f32 {
+    a.x_axis.dot(b.x_axis) + a.y_axis.dot(b.y_axis) + a.z_axis.dot(b.z_axis)
+}
+
 /// Composes the mesh frames with the per-primitive deltas `dpos`, `drot`
 /// (axis-angle) and `dscale` (log scale per local axis), raw decoder outputs
 /// before MVP's 0.01 factors. All slices must have one entry per frame and be

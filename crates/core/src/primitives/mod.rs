@@ -18,7 +18,9 @@ pub mod layout;
 mod uv_grid;
 
 pub use bounds::{Aabb, aabb_of};
-pub use compose::{DposFrame, base_scale, compose, compose_channels, integer_cbrt, rodrigues};
+pub use compose::{
+    DposFrame, base_scale, compose, compose_channels, integer_cbrt, rodrigues, rodrigues_backward,
+};
 pub use frame::{MeshFrame, tangent_frame};
 pub use layout::{Anchor, PrimitiveLayout, texel_centre};
 

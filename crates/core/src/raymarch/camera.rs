@@ -2,7 +2,9 @@
 //! normalised model space, and the slab test against the model cube.
 //!
 //! Pixel `(i, j)` (column `i`, row `j`, top row first) has its centre at
-//! `(i + 0.5, j + 0.5)`. The pixel centre is undistorted with the camera's
+//! `(i, j)`: OpenCV's convention, in which calibrations (and the rig's `K`,
+//! whose principal point of a centred camera is `((w - 1) / 2, (h - 1) / 2)`)
+//! are expressed; [`Camera::project`](crate::rig::Camera::project) agrees. The pixel centre is undistorted with the camera's
 //! OpenCV distortion `[k1, k2, p1, p2, k3]` (iteratively inverted, as
 //! `cv::undistortPoints` does) so a rendered image lines up with the camera's
 //! real, distorted image; with zero distortion this is the pinhole ray.
@@ -52,8 +54,8 @@ fn undistort(xd: f64, yd: f64, d: &[f64; 5]) -> (f64, f64) {
     (x, y)
 }
 
-/// The world ray through image point `(u, v)` (pixels; a pixel centre is
-/// `(i + 0.5, j + 0.5)`), starting at the camera centre.
+/// The world ray through image point `(u, v)` (pixels; pixel `(i, j)`'s
+/// centre is `(i, j)`), starting at the camera centre.
 pub fn pixel_ray(camera: &Camera, u: f64, v: f64) -> Ray {
     let k = &camera.k;
     let yn = (v - k[1][2]) / k[1][1];
@@ -73,7 +75,7 @@ pub fn camera_rays(camera: &Camera) -> Vec<Ray> {
     let mut rays = Vec::with_capacity(w * h);
     for j in 0..h {
         for i in 0..w {
-            rays.push(pixel_ray(camera, i as f64 + 0.5, j as f64 + 0.5));
+            rays.push(pixel_ray(camera, i as f64, j as f64));
         }
     }
     rays
@@ -102,8 +104,8 @@ pub fn look_at(
         width,
         height,
         k: [
-            [focal_px, 0.0, width as f64 / 2.0],
-            [0.0, focal_px, height as f64 / 2.0],
+            [focal_px, 0.0, (width as f64 - 1.0) / 2.0],
+            [0.0, focal_px, (height as f64 - 1.0) / 2.0],
             [0.0, 0.0, 1.0],
         ],
         dist: [0.0; 5],

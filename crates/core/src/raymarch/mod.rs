@@ -39,7 +39,6 @@ pub mod sample;
 #[cfg(test)]
 mod tests;
 
-pub use backward::{rodrigues, rodrigues_backward};
 pub use camera::{ModelRay, Ray, camera_rays, look_at, pixel_ray};
 pub use forward::Accum;
 pub use sample::{voxel_offset, voxels_len};
@@ -50,8 +49,7 @@ use crate::{Error, Result};
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
-/// MVP's volume radius: model units are millimetres / 256.
-pub const DEFAULT_VOLRADIUS_MM: f32 = 256.0;
+pub use crate::primitives::DEFAULT_VOLRADIUS_MM;
 
 /// MVP's step, in model units.
 pub const DEFAULT_DT: f32 = 1.0 / 256.0;
@@ -195,7 +193,7 @@ pub struct Gradients {
     pub position: Vec<Vec3>,
     /// Per primitive, with respect to each entry of the rotation matrix
     /// (same layout as [`Primitive::rotation`]); chain to a rotation vector
-    /// with [`rodrigues_backward`].
+    /// with [`crate::primitives::rodrigues_backward`].
     pub rotation: Vec<Mat3>,
     /// Per primitive.
     pub scale: Vec<Vec3>,

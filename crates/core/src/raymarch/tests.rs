@@ -3,6 +3,7 @@
 //! checks against central finite differences of that f64 marcher.
 
 use super::*;
+use crate::primitives::{rodrigues, rodrigues_backward};
 use glam::{DMat3, DVec3, DVec4};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
