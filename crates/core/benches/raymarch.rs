@@ -1,6 +1,6 @@
 //! Reference marcher throughput: forward, and forward + backward, at 256x256
-//! with 4096 and 16384 primitives of 8^3 tangent to a head-sized ellipsoid
-//! (`scene::demo_head`), seen from 1 m. Criterion reports rays/s; the samples
+//! with 4096 and 16384 primitives of 8^3 laid out on the head-sized procedural
+//! mesh (`scene::demo_head`: MVP's UV grid, tangent frames), seen from 1 m. Criterion reports rays/s; the samples
 //! per render (trilinear lookups, from the marcher's counters) are printed so
 //! that samples/s follows from the time.
 
@@ -12,8 +12,9 @@ use travatar_core::scene::{demo_camera, demo_head};
 fn bench(c: &mut Criterion) {
     let camera = demo_camera(256, 256);
     let n_pix = 256 * 256;
-    for n_prim in [4096usize, 16384] {
-        let scene = demo_head(n_prim, 8, 1);
+    for k in [64usize, 128] {
+        let n_prim = k * k;
+        let scene = demo_head(k, 8, 1).unwrap();
         let (vol, opts, pose) = (scene.volume(), scene.options(), scene.head_pose);
         let img = raymarch::render(&camera, &pose, &vol, &Background::Black, &opts).unwrap();
         let s = img.stats;

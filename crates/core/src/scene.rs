@@ -299,39 +299,31 @@ impl Scene {
     }
 }
 
-/// Semi-axes of the demo head in millimetres (x: ear to ear, y: chin to top,
-/// z: back to front): an ellipsoid of 160 x 230 x 200 mm.
-pub const DEMO_HEAD_SEMI_AXES_MM: [f32; 3] = [80.0, 115.0, 100.0];
-
-/// A head-sized test scene: `n_prim` primitives of `m^3` voxels tangent to an
-/// ellipsoid of [`DEMO_HEAD_SEMI_AXES_MM`] (Fibonacci points, local z along
-/// the outward normal), MVP's scale `2 floor(cbrt(n_prim))`, a shell of
-/// density peaking at the surface and a smooth colour pattern. Identity head
-/// pose, volradius 256 mm, grey background. Deterministic in `seed` (which
-/// rotates the pattern).
-pub fn demo_head(n_prim: usize, m: usize, seed: u64) -> Scene {
-    let vr = raymarch::DEFAULT_VOLRADIUS_MM;
-    let axes = Vec3::from(DEMO_HEAD_SEMI_AXES_MM) / vr;
-    let s = 2.0 * (n_prim as f32).cbrt().floor().max(1.0);
-    let golden = std::f32::consts::PI * (3.0 - 5.0f32.sqrt());
+/// A head-sized test scene laid out on a mesh as the avatar's primitives are:
+/// `k x k` primitives of `m^3` voxels on MVP's UV grid over the procedural
+/// head mesh ([`crate::mesh::procedural::head`], 160 x 230 x 200 mm), posed by
+/// [`crate::primitives::compose`] with zero deltas (MVP's scale
+/// `2 floor(cbrt(k^2))`), a shell of density peaking at the surface and a
+/// smooth colour pattern. Identity head pose, volradius 256 mm, grey
+/// background. Deterministic in `seed` (which shifts the pattern).
+pub fn demo_head(k: usize, m: usize, seed: u64) -> Result<Scene> {
+    use crate::primitives::{
+        DEFAULT_VOLRADIUS_MM, DposFrame, PrimitiveLayout, compose, to_model_units,
+    };
+    let mesh = crate::mesh::procedural::head(48, 64);
+    let layout = PrimitiveLayout::new(&mesh, k)?;
+    let frames = layout.mesh_frames(&to_model_units(&mesh.positions, DEFAULT_VOLRADIUS_MM))?;
+    let zero = vec![Vec3::ZERO; frames.len()];
+    let primitives = compose(&frames, &zero, &zero, &zero, DposFrame::Model)?;
     let phase = (seed % 1000) as f32 * 0.37;
-    let mut primitives = Vec::with_capacity(n_prim);
-    let mut voxels = Vec::with_capacity(voxels_len(n_prim, m));
-    for i in 0..n_prim {
-        let z = 1.0 - 2.0 * (i as f32 + 0.5) / n_prim as f32;
-        let r = (1.0 - z * z).max(0.0).sqrt();
-        let a = i as f32 * golden;
-        let u = Vec3::new(r * a.cos(), z, r * a.sin());
-        let pos = u * axes;
-        let n = (pos / (axes * axes)).normalize();
-        let helper = if n.y.abs() < 0.9 { Vec3::Y } else { Vec3::X };
-        let t = helper.cross(n).normalize();
-        let b = n.cross(t);
-        primitives.push(Primitive {
-            position: pos,
-            rotation: Mat3::from_cols(t, b, n),
-            scale: Vec3::splat(s),
-        });
+    let mut voxels = Vec::with_capacity(voxels_len(primitives.len(), m));
+    for prim in &primitives {
+        let (pos, s) = (prim.position, prim.scale);
+        let (t, b, n) = (
+            prim.rotation.x_axis,
+            prim.rotation.y_axis,
+            prim.rotation.z_axis,
+        );
         for zi in 0..m {
             let lz = ((zi as f32 + 0.5) / m as f32) * 2.0 - 1.0;
             let density = 40.0 * (-(lz / 0.5).powi(2)).exp();
@@ -339,7 +331,7 @@ pub fn demo_head(n_prim: usize, m: usize, seed: u64) -> Scene {
                 for xi in 0..m {
                     let ly = ((yi as f32 + 0.5) / m as f32) * 2.0 - 1.0;
                     let lx = ((xi as f32 + 0.5) / m as f32) * 2.0 - 1.0;
-                    let p = pos + (t * lx + b * ly + n * lz) / s;
+                    let p = pos + t * (lx / s.x) + b * (ly / s.y) + n * (lz / s.z);
                     let w = 0.5 + 0.5 * (14.0 * p.x + phase).sin() * (11.0 * p.y).cos();
                     voxels.extend_from_slice(&[
                         0.55 + 0.3 * w,
@@ -351,14 +343,14 @@ pub fn demo_head(n_prim: usize, m: usize, seed: u64) -> Scene {
             }
         }
     }
-    Scene {
-        volradius: vr,
+    Ok(Scene {
+        volradius: DEFAULT_VOLRADIUS_MM,
         m,
         head_pose: HeadPose::IDENTITY,
         background: Some([0.1, 0.1, 0.1]),
         primitives,
         voxels,
-    }
+    })
 }
 
 /// A camera 1 m in front of the demo head (on +z, looking at the origin, y up)
@@ -427,7 +419,7 @@ mod tests {
 
     #[test]
     fn round_trips_and_renders_the_demo_head() {
-        let mut scene = demo_head(512, 4, 3);
+        let mut scene = demo_head(16, 4, 3).unwrap();
         scene.head_pose = HeadPose {
             rotation: Mat3::from_rotation_y(0.3),
             translation: Vec3::new(5.0, -10.0, 20.0),
@@ -457,7 +449,7 @@ mod tests {
 
     #[test]
     fn bad_files_name_the_file_and_field() {
-        let scene = demo_head(8, 2, 0);
+        let scene = demo_head(4, 2, 0).unwrap();
         let bytes = scene.to_bytes().unwrap();
         let path = Path::new("frame.scene");
         let err = |b: &[u8]| Scene::from_bytes(b, path).unwrap_err().to_string();
@@ -474,7 +466,7 @@ mod tests {
         };
         let e = err(&with(text.replacen("\"scale\":[4.0", "\"scale\":[0.0", 1)));
         assert!(e.contains("primitives[0].scale"), "{e}");
-        let e = err(&with(text.replacen("\"n_prim\":8", "\"n_prim\":7", 1)));
+        let e = err(&with(text.replacen("\"n_prim\":16", "\"n_prim\":15", 1)));
         assert!(e.contains("n_prim"), "{e}");
         let e = err(&with(text.replacen("\"m\":2", "\"mm\":2", 1)));
         assert!(e.contains("frame.scene: header"), "{e}");

@@ -113,7 +113,10 @@ mod tests {
             cameras: vec![demo_camera(40, 32)],
         };
         rig.save(&dir.join("rig.json")).unwrap();
-        demo_head(256, 4, 1).save(&dir.join("head.scene")).unwrap();
+        demo_head(16, 4, 1)
+            .unwrap()
+            .save(&dir.join("head.scene"))
+            .unwrap();
         let args = |camera: &str| RenderSceneArgs {
             scene: dir.join("head.scene"),
             rig: dir.join("rig.json"),

@@ -21,7 +21,7 @@ use super::Stats;
 use super::camera::ModelRay;
 use super::forward::{CHUNK, Event, Prepared, Scratch, march};
 use super::sample::{Corners, fade_grad};
-use glam::{Mat3, Vec3, Vec4Swizzles};
+use glam::{Vec3, Vec4Swizzles};
 use rayon::prelude::*;
 use std::sync::Mutex;
 
