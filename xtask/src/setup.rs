@@ -58,9 +58,11 @@ pub fn test(args: &[String]) -> Result<()> {
 }
 
 /// Environment shared by every job: the ONNX Runtime library for ort's
-/// load-dynamic, and a writable XDG_RUNTIME_DIR for Vulkan.
+/// load-dynamic (and `TRAVATAR_REQUIRE_ORT=1`, so that tests needing it fail
+/// instead of skipping), and a writable XDG_RUNTIME_DIR for Vulkan.
 pub fn configure(cmd: &mut Command, setup: &Setup) -> Result<()> {
     cmd.env("ORT_DYLIB_PATH", &setup.onnxruntime);
+    cmd.env("TRAVATAR_REQUIRE_ORT", "1");
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         let dir = target_dir().join("xdg-runtime");
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
