@@ -14,16 +14,12 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// `n` lights on a Fibonacci sphere of radius 1800 mm, saved as rig.json.
 fn write_rig(dir: &Path, n: usize) -> (PathBuf, Rig) {
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let lights = (0..n)
-        .map(|i| {
-            let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - y * y).sqrt();
-            let phi = golden * i as f64;
-            Light {
-                id: 100 + i as u32,
-                position: [1800.0 * r * phi.cos(), 1800.0 * y, 1800.0 * r * phi.sin()],
-            }
+    let lights = travatar_core::rig::stage::fibonacci_sphere(n)
+        .into_iter()
+        .enumerate()
+        .map(|(i, d)| Light {
+            id: 100 + i as u32,
+            position: (d * 1800.0).to_array(),
         })
         .collect();
     let rig = Rig {

@@ -9,14 +9,7 @@ use travatar_core::envmap::{CellMode, CellTable, EnvMap, sh};
 
 /// Lights on a golden-angle spiral, a stand-in rig.
 fn spiral(n: usize) -> Vec<DVec3> {
-    let ga = PI * (3.0 - 5f64.sqrt());
-    (0..n)
-        .map(|k| {
-            let y = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
-            let r = (1.0 - y * y).sqrt();
-            DVec3::new(r * (ga * k as f64).cos(), y, r * (ga * k as f64).sin())
-        })
-        .collect()
+    travatar_core::rig::stage::fibonacci_sphere(n)
 }
 
 fn tmp(name: &str) -> PathBuf {

@@ -355,21 +355,9 @@ fn sphere_labels(lights: &[DVec3], width: usize, height: usize) -> Vec<u32> {
 mod tests {
     use super::*;
 
-    fn fib_dirs(n: usize) -> Vec<DVec3> {
-        let ga = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-        (0..n)
-            .map(|k| {
-                let y = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
-                let r = (1.0 - y * y).sqrt();
-                let a = ga * k as f64;
-                DVec3::new(r * a.cos(), y, r * a.sin())
-            })
-            .collect()
-    }
-
     #[test]
     fn labels_match_brute_force() {
-        let lights = fib_dirs(97);
+        let lights = crate::rig::stage::fibonacci_sphere(97);
         let (w, h) = (101, 47);
         let t = CellTable::build(&lights, w, h, CellMode::Sphere, 0.0).unwrap();
         for j in 0..h {
@@ -388,7 +376,14 @@ mod tests {
 
     #[test]
     fn cells_cover_the_sphere() {
-        let t = CellTable::build(&fib_dirs(356), 256, 128, CellMode::Sphere, 0.0).unwrap();
+        let t = CellTable::build(
+            &crate::rig::stage::fibonacci_sphere(356),
+            256,
+            128,
+            CellMode::Sphere,
+            0.0,
+        )
+        .unwrap();
         let total: f64 = t.solid_angles().iter().sum();
         assert!((total - 4.0 * std::f64::consts::PI).abs() < 1e-2, "{total}");
         assert!(t.empty_cells().is_empty());
