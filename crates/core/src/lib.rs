@@ -6,8 +6,10 @@
 //! (`x_cam = R x_world + t`), the world has y up, and the stage centre is the
 //! origin.
 
+pub mod dataset;
 pub mod envmap;
 pub mod error;
+pub mod imageio;
 pub mod io;
 pub mod mesh;
 pub mod metrics;
