@@ -87,3 +87,28 @@ fn fixed_lighting_exr_without_backgrounds() {
     assert!(ds.blendshapes().is_none() && ds.template().unwrap().is_none());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn images_load_lazily_through_a_bounded_cache() {
+    let dir = temp_dir("cache");
+    let rig = write_small(&dir);
+    let one = (6 * 4 * 3 * 4) as usize; // bytes of camera 0's image
+    let ds = Dataset::open_with_cache(&dir, 2 * one).unwrap();
+    assert_eq!(ds.cache_usage(), (0, 0), "nothing is decoded by open");
+    let cam = &rig.cameras[0].name;
+    let a = ds.image(cam, 0).unwrap();
+    let a2 = ds.image(cam, 0).unwrap();
+    assert!(
+        std::sync::Arc::ptr_eq(&a, &a2),
+        "second load comes from the cache"
+    );
+    ds.image(cam, 1).unwrap();
+    ds.image(cam, 2).unwrap();
+    assert_eq!(ds.cache_usage(), (2, 2 * one));
+    // Frame 0 was evicted: deleting its file now makes the load fail.
+    std::fs::remove_file(dir.join(format!("images/{cam}/000000.png"))).unwrap();
+    let e = ds.image(cam, 0).unwrap_err().to_string();
+    assert!(e.contains("000000.png"), "{e}");
+    assert!(ds.image(cam, 2).is_ok(), "frame 2 is still cached");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -8,7 +8,7 @@ use travatar_core::dataset::{
     RgbLight, TestFrameRecord,
 };
 use travatar_core::imageio::LinearImage;
-use travatar_core::rig::{Rig, stage};
+use travatar_core::rig::{Light, Rig, stage};
 
 /// A fresh, empty temporary folder.
 pub fn temp_dir(tag: &str) -> PathBuf {
@@ -20,8 +20,18 @@ pub fn temp_dir(tag: &str) -> PathBuf {
 
 /// The stage with 5 lights and 3 small cameras (the last monochrome).
 pub fn small_rig() -> Rig {
-    let mut rig = stage::lightstage();
-    rig.lights.truncate(5);
+    let lights = (0..5)
+        .map(|i| Light {
+            id: i,
+            position: [1800.0 * (i as f64 - 2.0) / 3.0, 1000.0, -800.0],
+        })
+        .collect();
+    let mut rig = Rig {
+        version: 1,
+        units: "mm".into(),
+        lights,
+        cameras: stage::cameras(),
+    };
     rig.cameras.truncate(3);
     for (i, c) in rig.cameras.iter_mut().enumerate() {
         c.width = 6 + i as u32;
