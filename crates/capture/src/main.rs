@@ -26,6 +26,13 @@ enum Command {
     /// cameras of a Multiface KRT file (`--from-krt KRT --size WxH`) with the
     /// stage's lights or those of `--lights RIG.json`.
     Rig(cmd::rig::RigArgs),
+    /// A real capture's per-camera image sequences, with the rig and the
+    /// schedule that was played, into a dataset (frames missing in any
+    /// camera are dropped for all and listed).
+    Ingest(cmd::ingest::IngestArgs),
+    /// A Multiface subject (KRT, frame_list.txt, images, tracked meshes)
+    /// into a dataset with fixed lighting and linearised images.
+    ImportMultiface(cmd::import_multiface::ImportMultifaceArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +41,8 @@ fn main() -> std::process::ExitCode {
         Command::Lights(args) => cmd::lights::run(args),
         Command::Plan(args) => cmd::plan::run(args),
         Command::Rig(args) => cmd::rig::run(args),
+        Command::Ingest(args) => cmd::ingest::run(args),
+        Command::ImportMultiface(args) => cmd::import_multiface::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,5 +1,7 @@
 //! One module per subcommand.
 
+pub mod import_multiface;
+pub mod ingest;
 pub mod lights;
 pub mod plan;
 pub mod rig;

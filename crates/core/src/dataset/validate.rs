@@ -128,7 +128,7 @@ pub(crate) fn shape_misfit(
 
 /// Why a header does not fit the camera and the dataset's image format, if
 /// it does not.
-fn misfit(info: &ImageInfo, cam: &Camera, format: ImageFormat) -> Option<String> {
+pub(crate) fn misfit(info: &ImageInfo, cam: &Camera, format: ImageFormat) -> Option<String> {
     if let Some(m) = shape_misfit((info.width, info.height), info.channels, info.alpha, cam) {
         return Some(m);
     }

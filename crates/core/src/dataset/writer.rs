@@ -6,9 +6,10 @@ use super::manifest::{
     Backgrounds, DATASET_VERSION, DatasetMeta, Lighting, Manifest, check_gains, check_split,
 };
 use super::records::{FrameRecord, TestFrameRecord, check_order, to_jsonl};
-use crate::imageio::{LinearImage, write_image};
+use super::validate::misfit;
+use crate::imageio::{LinearImage, lower_extension, probe, read_image, write_image};
 use crate::mesh::{Mesh, save_mesh};
-use crate::rig::Rig;
+use crate::rig::{Camera, Rig};
 use crate::{Error, Result, io};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -177,13 +178,7 @@ impl DatasetWriter {
         };
         let refuse =
             |m: String| Error::invalid(format!("refusing to write {}: {m}", path.display()));
-        let (ci, cam) = self
-            .rig
-            .cameras
-            .iter()
-            .enumerate()
-            .find(|(_, c)| c.name == camera)
-            .ok_or_else(|| refuse(format!("the rig has no camera {camera:?}")))?;
+        let (ci, cam) = self.camera(camera, &path)?;
         image.validate().map_err(refuse)?;
         if (image.width, image.height) != (cam.width, cam.height) {
             return Err(refuse(format!(
@@ -201,11 +196,32 @@ impl DatasetWriter {
         }
         let gain = self.meta.gain.get(camera).copied().unwrap_or(1.0);
         write_image(&path, image, self.meta.image_format, gain)?;
+        self.record(kind, ci, index)?;
+        Ok(path)
+    }
+
+    /// The rig camera `name` and its index; `path` names the file in the
+    /// error.
+    fn camera(&self, name: &str, path: &Path) -> Result<(usize, &Camera)> {
+        self.rig
+            .cameras
+            .iter()
+            .enumerate()
+            .find(|(_, c)| c.name == name)
+            .ok_or_else(|| {
+                Error::invalid(format!(
+                    "refusing to write {}: the rig has no camera {name:?}",
+                    path.display()
+                ))
+            })
+    }
+
+    fn record(&self, kind: Kind, camera: usize, index: u64) -> Result<()> {
         self.written
             .lock()
             .map_err(|_| Error::invalid("dataset writer: a writing thread panicked"))?
-            .insert((kind, ci, index));
-        Ok(path)
+            .insert((kind, camera, index));
+        Ok(())
     }
 
     fn needs_backgrounds(&self, want: Backgrounds, what: &str) -> Result<()> {
@@ -224,6 +240,29 @@ impl DatasetWriter {
     /// the camera's (1 for monochrome cameras, 3 otherwise). Returns the path.
     pub fn write_image(&self, camera: &str, frame: u64, image: &LinearImage) -> Result<PathBuf> {
         self.put(Kind::Image, camera, frame, image)
+    }
+
+    /// Writes the image of `camera` at frame `frame` from an image file:
+    /// copied byte for byte when it already is in the dataset's format (a
+    /// 16-bit grey or RGB PNG for `png16`, whose samples then keep their
+    /// meaning under the camera's gain; a half or float EXR for `exr-*`),
+    /// otherwise decoded as linear data (16-bit PNG divided by the camera's
+    /// gain, or EXR) and written in the dataset's format. 8-bit PNGs are
+    /// refused: decode them with [`crate::imageio::read_srgb_png`] and use
+    /// [`DatasetWriter::write_image`].
+    pub fn write_image_file(&self, camera: &str, frame: u64, source: &Path) -> Result<PathBuf> {
+        let (ci, cam) = self.camera(camera, source)?;
+        let format = self.meta.image_format;
+        let info = probe(source)?;
+        let same_type = lower_extension(source).as_deref() == Some(format.extension());
+        if same_type && misfit(&info, cam, format).is_none() {
+            let path = self.layout.image(camera, frame);
+            io::write_atomic(&path, &io::read(source)?)?;
+            self.record(Kind::Image, ci, frame)?;
+            return Ok(path);
+        }
+        let gain = self.meta.gain.get(camera).copied().unwrap_or(1.0);
+        self.put(Kind::Image, camera, frame, &read_image(source, gain)?)
     }
 
     /// Writes the background plate of `camera` at frame `frame` (datasets
