@@ -279,9 +279,13 @@ pub fn run(args: IngestArgs) -> anyhow::Result<()> {
                         src.display()
                     );
                 }
-                writer.write_image(&cam.name, f.frame, &read_srgb_png(src)?)?;
+                writer
+                    .write_image(&cam.name, f.frame, &read_srgb_png(src)?)
+                    .with_context(|| format!("from {}", src.display()))?;
             } else {
-                writer.write_image_file(&cam.name, f.frame, src)?;
+                writer
+                    .write_image_file(&cam.name, f.frame, src)
+                    .with_context(|| format!("from {}", src.display()))?;
             }
             bar.inc(1);
         }
