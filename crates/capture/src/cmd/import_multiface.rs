@@ -102,9 +102,14 @@ fn read_pose(path: &Path) -> anyhow::Result<HeadPose> {
         })
         .collect::<Result<_, _>>()
         .with_context(|| format!("{}: expected rows of numbers", path.display()))?;
-    if !(3..=4).contains(&rows.len()) || rows.iter().take(3).any(|r| r.len() != 4) {
+    if !(3..=4).contains(&rows.len())
+        || rows
+            .iter()
+            .take(3)
+            .any(|r| r.len() != 4 || r.iter().any(|v| !v.is_finite()))
+    {
         bail!(
-            "{}: expected 3 rows of 4 numbers ([R|t], head -> world, mm)",
+            "{}: expected 3 rows of 4 finite numbers ([R|t], head -> world, mm)",
             path.display()
         );
     }
@@ -112,9 +117,9 @@ fn read_pose(path: &Path) -> anyhow::Result<HeadPose> {
         r: [[0.0; 3]; 3],
         t: [0.0; 3],
     };
-    for j in 0..3 {
-        pose.r[j].copy_from_slice(&rows[j][..3]);
-        pose.t[j] = rows[j][3];
+    for (j, row) in rows.iter().take(3).enumerate() {
+        pose.r[j].copy_from_slice(&row[..3]);
+        pose.t[j] = row[3];
     }
     Ok(pose)
 }
