@@ -29,6 +29,13 @@ enum Command {
     /// Renders a scene file (one frame of primitives) from a rig camera with
     /// the CPU reference ray marcher and writes a PNG.
     RenderScene(cmd::render_scene::RenderSceneArgs),
+    /// A real capture's per-camera image sequences, with the rig and the
+    /// schedule that was played, into a dataset (frames missing in any
+    /// camera are dropped for all and listed).
+    Ingest(cmd::ingest::IngestArgs),
+    /// A Multiface subject (KRT, frame_list.txt, images, tracked meshes)
+    /// into a dataset with fixed lighting and linearised images.
+    ImportMultiface(cmd::import_multiface::ImportMultifaceArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -38,6 +45,8 @@ fn main() -> std::process::ExitCode {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Rig(args) => cmd::rig::run(args),
         Command::RenderScene(args) => cmd::render_scene::run(args),
+        Command::Ingest(args) => cmd::ingest::run(args),
+        Command::ImportMultiface(args) => cmd::import_multiface::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
