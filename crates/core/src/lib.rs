@@ -6,6 +6,7 @@
 //! (`x_cam = R x_world + t`), the world has y up, and the stage centre is the
 //! origin.
 
+pub mod config;
 pub mod envmap;
 pub mod error;
 pub mod io;
