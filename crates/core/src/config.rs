@@ -258,12 +258,7 @@ impl AvatarConfig {
     /// stage `i` (entry 0 is the 4x4 start). Width `i` is
     /// `max(decoder_min_width, decoder_width >> (i / 2))`.
     pub fn decoder_channels(&self, stages: usize) -> Vec<usize> {
-        (0..stages)
-            .map(|i| {
-                let w = self.decoder_width.checked_shr((i / 2) as u32).unwrap_or(0);
-                w.max(self.decoder_min_width)
-            })
-            .collect()
+        decoder_widths(self.decoder_width, self.decoder_min_width, stages)
     }
 
     /// Checks every field; the error names the field, its value and what is
@@ -356,6 +351,17 @@ impl AvatarConfig {
         }
         Ok(())
     }
+}
+
+/// MVP's channel schedule: `stages` widths, entry `i` being
+/// `max(min_width, width >> (i / 2))` (halved every second stage).
+pub fn decoder_widths(width: usize, min_width: usize, stages: usize) -> Vec<usize> {
+    (0..stages)
+        .map(|i| {
+            let w = width.checked_shr((i / 2) as u32).unwrap_or(0);
+            w.max(min_width)
+        })
+        .collect()
 }
 
 /// Integer square root (floor).

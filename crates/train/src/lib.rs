@@ -1,0 +1,6 @@
+//! Trainer of travatar: the relightable avatar model of TRAvatar on burn
+//! (flex backend on CPU; `wgpu` / `cuda` features for GPUs).
+//!
+//! - [`model`]: the networks and the combined [`model::AvatarModel`].
+
+pub mod model;
