@@ -166,9 +166,13 @@ impl AvatarConfig {
     /// 32 x 32 = 1024 primitives of 8^3 voxels (a 256 x 256 slab, 6 stride-2
     /// stages), `z_dim` 64, decoders 64 -> 16 channels, a 64^2 encoder, a
     /// 128-wide mesh MLP, 256 x 256 images and 4096 rays per image, batch 1.
-    /// The forward + backward of the decoders then costs well under a second
-    /// on 2 cores (measured in `travatar-train`'s `model_timing` example), so a
-    /// fit gets several thousand Adam steps in 90 minutes. `n_mesh` is a
+    /// Why: the slab decoders' last stages dominate the cost (256^2 pixels x
+    /// 16 -> 24 channels); the paper's 128^2 primitives (a 1024^2 slab, 16x the
+    /// pixels, 16x the widths) would take minutes per step on a CPU. With these
+    /// sizes (4.1 M parameters) one forward + backward + Adam step of the whole
+    /// model at batch 1 took 0.44 s (min) to 0.73 s (median) on 2 busy cores
+    /// (flex backend, release; `travatar-train`'s `model_timing` example), so a
+    /// fit gets about 5000-8000 steps in 90 minutes before the marcher's cost. `n_mesh` is a
     /// default for a coarse template; the trainer sets it from the template it
     /// loads.
     pub fn small() -> Self {

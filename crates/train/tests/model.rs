@@ -390,6 +390,12 @@ fn model_config_rejects_bad_values() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("no cameras"), "{e}");
+    // The paper's sizes map onto the networks (config only: not initialised).
+    let paper = AvatarModelConfig::from_avatar(&AvatarConfig::paper(), 24).unwrap();
+    assert_eq!(paper.appearance.grid * paper.appearance.m, 1024);
+    assert_eq!(paper.transform.grid, 128);
+    assert_eq!(paper.appearance.n_lights, 356);
+    assert_eq!(paper.encoder.z_dim, 256);
     // The burn configs serialise (burn's Config derive) and round-trip.
     let cfg = AvatarModelConfig::from_avatar(&AvatarConfig::tiny(), 2).unwrap();
     let s = serde_json::to_string(&cfg).unwrap();
