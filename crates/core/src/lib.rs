@@ -14,6 +14,7 @@ pub mod imageio;
 pub mod io;
 pub mod mesh;
 pub mod metrics;
+pub mod package;
 pub mod pattern;
 pub mod primitives;
 pub mod raymarch;
