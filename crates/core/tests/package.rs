@@ -172,7 +172,10 @@ fn folder_round_trip_and_replace() {
     let other = tmp("not-a-package");
     std::fs::create_dir_all(&other).unwrap();
     std::fs::write(other.join("precious.txt"), b"x").unwrap();
-    let e = p.write(&other, PackageForm::Folder).unwrap_err().to_string();
+    let e = p
+        .write(&other, PackageForm::Folder)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not a package"), "{e}");
     assert!(other.join("precious.txt").is_file());
     // Missing file in a folder package.
@@ -187,7 +190,10 @@ fn refuses_light_count_mismatch() {
     package(false).write(&path, PackageForm::Zip).unwrap();
     edit_manifest(&path, |v| v["lights"]["count"] = 12.into());
     let e = read_err(&path);
-    assert!(e.contains("lights.count = 12 but config.n_lights = 16"), "{e}");
+    assert!(
+        e.contains("lights.count = 12 but config.n_lights = 16"),
+        "{e}"
+    );
     assert!(e.contains("lights.directions has 16 entries"), "{e}");
     assert!(e.contains("lights.travatar"), "names the package: {e}");
 
@@ -195,7 +201,10 @@ fn refuses_light_count_mismatch() {
     package(false).write(&path, PackageForm::Zip).unwrap();
     edit_manifest(&path, |v| v["config"]["n_lights"] = 12.into());
     let e = read_err(&path);
-    assert!(e.contains("lights.count = 16 but config.n_lights = 12"), "{e}");
+    assert!(
+        e.contains("lights.count = 16 but config.n_lights = 12"),
+        "{e}"
+    );
     assert!(
         e.contains("decoders.inputs[1] `light` has shape [B, 16], but the config"),
         "{e}"
@@ -239,7 +248,10 @@ fn refuses_shape_mismatches() {
         v["expression"]["outputs"][0]["shape"] = serde_json::json!(["B", 17])
     });
     let e = read_err(&path);
-    assert!(e.contains("expression.outputs[0] `z` has shape [B, 17]"), "{e}");
+    assert!(
+        e.contains("expression.outputs[0] `z` has shape [B, 17]"),
+        "{e}"
+    );
     write();
     edit_manifest(&path, |v| v["config"]["m"] = 8.into());
     let e = read_err(&path);
@@ -247,7 +259,10 @@ fn refuses_shape_mismatches() {
     write();
     edit_manifest(&path, |v| v["template"]["n_vertices"] = 7.into());
     let e = read_err(&path);
-    assert!(e.contains("template.n_vertices = 7 but config.n_mesh"), "{e}");
+    assert!(
+        e.contains("template.n_vertices = 7 but config.n_mesh"),
+        "{e}"
+    );
     write();
     edit_manifest(&path, |v| {
         v["expression_bank"][1]["z"] = serde_json::json!([1.0, 2.0])
@@ -297,7 +312,10 @@ fn refuses_missing_files() {
     let path = tmp("missing.travatar");
     for (entry, what) in [
         (DECODERS_FILE, "decoders.onnx is missing from the package"),
-        (EXPRESSION_FILE, "expression.onnx is missing from the package"),
+        (
+            EXPRESSION_FILE,
+            "expression.onnx is missing from the package",
+        ),
         (TEMPLATE_FILE, "template.glb is missing from the package"),
         (MANIFEST_FILE, "manifest.json is missing from the package"),
     ] {

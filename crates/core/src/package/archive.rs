@@ -335,10 +335,9 @@ impl TempFile {
     fn new(ext: &str) -> TempFile {
         static NEXT: AtomicU64 = AtomicU64::new(0);
         let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        TempFile(std::env::temp_dir().join(format!(
-            "travatar-package-{}-{n}.{ext}",
-            std::process::id()
-        )))
+        TempFile(
+            std::env::temp_dir().join(format!("travatar-package-{}-{n}.{ext}", std::process::id())),
+        )
     }
 }
 

@@ -89,11 +89,7 @@ impl Lights {
 
     /// The lights of `rig`.
     pub fn from_rig(rig: &Rig) -> Lights {
-        let d: Vec<glam::Vec3> = rig
-            .light_directions()
-            .iter()
-            .map(|d| d.as_vec3())
-            .collect();
+        let d: Vec<glam::Vec3> = rig.light_directions().iter().map(|d| d.as_vec3()).collect();
         Lights::from_directions(&d)
     }
 }

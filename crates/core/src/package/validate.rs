@@ -108,11 +108,7 @@ impl Manifest {
                 &e.onnx,
                 &interface::expression_inputs(e.blendshapes.len()),
                 &interface::expression_outputs(c),
-                &format!(
-                    "{} blendshapes, z_dim {}",
-                    e.blendshapes.len(),
-                    c.z_dim
-                ),
+                &format!("{} blendshapes, z_dim {}", e.blendshapes.len(), c.z_dim),
             );
         }
 
