@@ -173,16 +173,20 @@ fn check_template(model: &AvatarModel, mesh: &Mesh, config: &AvatarConfig) -> Re
     }
     let (_, t) = layers::tensor_values(model.template.clone())?;
     let s = 1.0 / config.volradius_mm;
+    // NaN counts as an infinite difference.
     let mut worst = (0.0f32, 0usize);
     for (i, p) in mesh.positions.iter().enumerate() {
         let d = (0..3)
-            .map(|c| (t[3 * i + c] - p[c] * s).abs())
+            .map(|c| {
+                let e = (t[3 * i + c] - p[c] * s).abs();
+                if e.is_nan() { f32::INFINITY } else { e }
+            })
             .fold(0.0, f32::max);
-        if !(d <= worst.0) {
+        if d > worst.0 {
             worst = (d, i);
         }
     }
-    if !(worst.0 <= TEMPLATE_TOLERANCE) {
+    if worst.0 > TEMPLATE_TOLERANCE {
         let i = worst.1;
         return Err(Error::invalid(format!(
             "export: the model's template differs from the template mesh / volradius_mm \
