@@ -540,6 +540,7 @@ fn package_round_trip_with_expression_model() {
     let from_folder = Package::read(&folder).unwrap();
     assert_eq!(from_folder.decoders, back.decoders);
     assert_eq!(from_folder.manifest.layout, back.manifest.layout);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Rewrites `entry` of the zip at `path` (`None` removes it).
@@ -606,6 +607,60 @@ fn reader_refuses_edited_exports() {
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() - 30]).unwrap();
     assert!(refused().contains("not a readable zip archive"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// ONNX's checker (`full_check`, strict shape inference) on the exported
+/// files, when `TRAVATAR_ONNX_PYTHON` names a Python with the `onnx`
+/// package (as `travatar-onnx`'s checker test); a note and a pass otherwise.
+#[test]
+fn onnx_checker_accepts_the_exports() {
+    let Some(python) = std::env::var_os("TRAVATAR_ONNX_PYTHON") else {
+        eprintln!("note: skipping the ONNX checker: TRAVATAR_ONNX_PYTHON is not set");
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("travatar-export-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut paths = vec![];
+    for (variant, untied) in [
+        (AppearanceVariant::Ours, true),
+        (AppearanceVariant::Nl, false),
+    ] {
+        let f = fixture(variant, untied, 9);
+        let p = dir.join(format!("decoders-{variant:?}.onnx"));
+        std::fs::write(&p, decoders_onnx(&f.model, &f.config).unwrap()).unwrap();
+        paths.push(p);
+    }
+    let layers = expression_mlp(5, 16);
+    let mlp = Mlp {
+        layers: &layers,
+        leaky_slope: 0.2,
+    };
+    let p = dir.join("expression.onnx");
+    std::fs::write(&p, expression_onnx(&mlp, 5, &AvatarConfig::tiny()).unwrap()).unwrap();
+    paths.push(p);
+    let script = "import sys, onnx\n\
+        for p in sys.argv[1:]:\n\
+        \x20   onnx.checker.check_model(p, full_check=True)\n\
+        \x20   onnx.shape_inference.infer_shapes(onnx.load(p), check_type=True, strict_mode=True)\n\
+        \x20   print('ok', p)\n";
+    let out = std::process::Command::new(python)
+        .arg("-c")
+        .arg(script)
+        .args(&paths)
+        .output()
+        .expect("running TRAVATAR_ONNX_PYTHON");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    eprintln!("{text}");
+    assert!(
+        out.status.success(),
+        "ONNX's checker refused an export:\n{text}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
