@@ -1,0 +1,222 @@
+//! The subject's reflectance: procedural albedo and specular maps painted in
+//! space and baked into the bust's UV chart, and a specular exponent per
+//! vertex.
+//!
+//! Skin with low- and high-frequency variation, redder cheeks and nose,
+//! freckles and a few moles, dark brows, red lips with a darker line between
+//! them, eyes (sclera, iris, pupil, lash line) and hair on the cranium: detail
+//! a network has to learn. The seed changes the noise (the subject's
+//! "identity" at the level of skin detail); the layout is fixed.
+
+use super::head::{self, landmarks};
+use super::noise::{bump, bump3, cellular, fbm, smoothstep};
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+/// Reflectance at one surface point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Material {
+    /// Diffuse albedo, linear RGB in `[0, 1]`.
+    pub albedo: [f32; 3],
+    /// Specular albedo (grey), scales the Blinn-Phong lobe.
+    pub specular: f32,
+    /// Blinn-Phong exponent.
+    pub shininess: f32,
+}
+
+fn mix3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
+}
+
+fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// Height of the hairline (mm) at azimuth `alpha` (0 = front).
+fn hairline(alpha: f32) -> f32 {
+    let a = alpha.abs();
+    if a < 0.55 {
+        78.0 - 6.0 * (a / 0.55).powi(2)
+    } else if a < 1.35 {
+        72.0 - 38.0 * smoothstep(0.55, 1.35, a)
+    } else {
+        34.0 - 95.0 * smoothstep(1.5, 2.5, a)
+    }
+}
+
+/// The material at rest point `p` (mm) for `seed`.
+pub fn material(p: Vec3, seed: u32) -> Material {
+    let q = Vec3::new(p.x.abs(), p.y, p.z); // the left half's frame
+    let front = smoothstep(45.0, 65.0, p.z);
+    // Skin: base tone, broad and fine variation.
+    let broad = fbm(p, 28.0, 3, seed);
+    let fine = fbm(p, 2.2, 2, seed ^ 0x1111);
+    let mut albedo = scale3([0.60, 0.38, 0.29], 0.85 + 0.3 * broad);
+    albedo = scale3(albedo, 0.94 + 0.12 * fine);
+    // Redder cheeks and nose tip.
+    let flush = bump3(q, Vec3::new(44.0, -18.0, 75.0), Vec3::new(24.0, 22.0, 40.0))
+        + 0.8 * bump3(p, landmarks::NOSE_TIP, Vec3::new(12.0, 12.0, 30.0));
+    albedo = mix3(albedo, [0.62, 0.27, 0.22], 0.35 * flush.min(1.0));
+    // Freckles over the nose and cheeks.
+    let freckle_zone = bump3(p, Vec3::new(0.0, -5.0, 90.0), Vec3::new(62.0, 38.0, 60.0));
+    let (d, h) = cellular(p / 3.6, seed ^ 0x2222);
+    if h < 0.45 * freckle_zone {
+        let spot = smoothstep(0.28, 0.12, d);
+        albedo = mix3(albedo, scale3([0.45, 0.25, 0.15], 0.9 + 0.3 * h), 0.7 * spot);
+    }
+    // A few moles anywhere on the skin.
+    let (d, h) = cellular(p / 26.0, seed ^ 0x3333);
+    if h < 0.12 {
+        albedo = mix3(albedo, [0.16, 0.09, 0.06], smoothstep(0.05, 0.025, d));
+    }
+    let mut spec = 0.035 + 0.02 * broad;
+    let mut shininess = 24.0;
+    // Oily T-zone.
+    let tzone = bump3(p, Vec3::new(0.0, 45.0, 95.0), Vec3::new(32.0, 30.0, 40.0))
+        + bump3(p, Vec3::new(0.0, -10.0, 100.0), Vec3::new(12.0, 30.0, 40.0));
+    spec += 0.03 * tzone.min(1.0);
+    shininess += 14.0 * tzone.min(1.0);
+    // Lips.
+    let m = landmarks::MOUTH;
+    let dx = p.x;
+    let top = m.y + 7.0 * (1.0 - (dx / 24.0).powi(2)) - 1.8 * bump((dx / 5.0).powi(2));
+    let bottom = m.y - 9.0 * (1.0 - (dx / 21.0).powi(2));
+    let lip = smoothstep(top + 0.8, top - 0.8, p.y) * smoothstep(bottom - 0.8, bottom + 0.8, p.y) * front;
+    if lip > 0.0 {
+        let tone = scale3([0.46, 0.12, 0.11], 0.9 + 0.2 * fine);
+        albedo = mix3(albedo, tone, lip);
+        spec += 0.04 * lip;
+        shininess += 20.0 * lip;
+        let line = smoothstep(0.9, 0.3, (p.y - m.y).abs()) * smoothstep(25.0, 20.0, dx.abs());
+        albedo = mix3(albedo, [0.10, 0.03, 0.03], line * front);
+    }
+    // Brows: an arc of hair above each eye.
+    let e = landmarks::EYE_L;
+    let bx = (q.x - 29.0) / 17.0;
+    if bx.abs() < 1.0 && front > 0.0 {
+        let centre = landmarks::BROW_L.y + 3.0 * (1.0 - bx * bx) - 2.0;
+        let half = 3.0 - 1.6 * (bx + 1.0) / 2.0;
+        let strands = fbm(Vec3::new(q.x * 0.6, q.y * 3.0, q.z), 1.0, 2, seed ^ 0x4444);
+        let w = smoothstep(half + 0.8, half - 0.5, (q.y - centre).abs())
+            * smoothstep(1.0, 0.85, bx.abs())
+            * (0.6 + 0.4 * strands)
+            * front;
+        albedo = mix3(albedo, [0.05, 0.033, 0.024], w);
+        spec = spec * (1.0 - w) + 0.02 * w;
+    }
+    // Eyes: almond opening with sclera, iris, pupil and a lash line.
+    let (ex, ey) = (q.x - e.x, q.y - e.y);
+    let half_w = 12.5;
+    if ex.abs() < half_w && front > 0.0 {
+        let t = ex / half_w;
+        let half_h = 5.8 * (1.0 - t * t).sqrt() * (1.0 - 0.15 * t);
+        let inside = smoothstep(half_h + 0.4, half_h - 0.4, ey.abs() + 0.0);
+        if inside > 0.0 {
+            let r = (ex * ex + (ey + 0.3) * (ey + 0.3)).sqrt();
+            let sclera = [0.70, 0.64, 0.60];
+            let iris_tone = mix3([0.16, 0.10, 0.05], [0.30, 0.24, 0.12], fbm(Vec3::new(r, ex.atan2(ey) * 3.0, 0.0), 0.8, 2, seed ^ 0x5555));
+            let mut c = mix3(sclera, iris_tone, smoothstep(5.6, 5.0, r));
+            c = mix3(c, [0.015, 0.012, 0.01], smoothstep(2.4, 1.9, r));
+            let lash = smoothstep(half_h - 1.2, half_h - 0.2, ey.abs());
+            c = mix3(c, [0.03, 0.02, 0.02], lash * if ey > 0.0 { 0.9 } else { 0.5 });
+            albedo = mix3(albedo, c, inside);
+            spec = spec * (1.0 - inside) + 0.25 * inside;
+            shininess = shininess * (1.0 - inside) + 90.0 * inside;
+        }
+    }
+    // Hair on the cranium.
+    let alpha = p.x.atan2(p.z - head::CRANIUM_CENTRE.z);
+    let line = hairline(alpha) + 4.0 * (fbm(p, 6.0, 2, seed ^ 0x6666) - 0.5);
+    let hair = smoothstep(line - 2.0, line + 3.0, p.y) * smoothstep(-150.0, -90.0, p.y);
+    if hair > 0.0 {
+        let strands = fbm(Vec3::new(p.x * 1.5, p.y * 0.25, p.z * 1.5), 1.0, 3, seed ^ 0x7777);
+        let tone = scale3([0.07, 0.045, 0.03], 0.6 + 0.8 * strands);
+        albedo = mix3(albedo, tone, hair);
+        spec = spec * (1.0 - hair) + 0.05 * strands * hair;
+        shininess = shininess * (1.0 - hair) + 12.0 * hair;
+    }
+    Material {
+        albedo,
+        specular: spec,
+        shininess,
+    }
+}
+
+/// Albedo and specular maps in the bust's UV chart, `size x size` texels,
+/// row 0 at `v = 0` (glTF orientation).
+#[derive(Clone, Debug)]
+pub struct Textures {
+    /// Texels per side.
+    pub size: usize,
+    /// Linear RGB albedo, row major.
+    pub albedo: Vec<[f32; 3]>,
+    /// Specular albedo, row major.
+    pub specular: Vec<f32>,
+}
+
+impl Textures {
+    /// Paints the maps from [`material`] at the rest surface of every texel.
+    pub fn paint(size: usize, seed: u32) -> Textures {
+        let texels: Vec<Material> = (0..size * size)
+            .into_par_iter()
+            .map(|k| {
+                let (i, j) = (k % size, k / size);
+                let uv = Vec2::new((i as f32 + 0.5) / size as f32, (j as f32 + 0.5) / size as f32);
+                material(head::surface(uv.x, uv.y), seed)
+            })
+            .collect();
+        Textures {
+            size,
+            albedo: texels.iter().map(|m| m.albedo).collect(),
+            specular: texels.iter().map(|m| m.specular).collect(),
+        }
+    }
+
+    /// Bilinear lookup at `uv`: `u` wraps (the seam), `v` clamps.
+    /// Returns (albedo, specular).
+    #[inline]
+    pub fn sample(&self, uv: Vec2) -> ([f32; 3], f32) {
+        let n = self.size;
+        let x = uv.x * n as f32 - 0.5;
+        let y = (uv.y * n as f32 - 0.5).clamp(0.0, (n - 1) as f32);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let i0 = (x0 as i64).rem_euclid(n as i64) as usize;
+        let i1 = (i0 + 1) % n;
+        let j0 = y0 as usize;
+        let j1 = (j0 + 1).min(n - 1);
+        let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let idx = [j0 * n + i0, j0 * n + i1, j1 * n + i0, j1 * n + i1];
+        let mut a = [0.0f32; 3];
+        let mut s = 0.0;
+        for k in 0..4 {
+            let t = &self.albedo[idx[k]];
+            a[0] += w[k] * t[0];
+            a[1] += w[k] * t[1];
+            a[2] += w[k] * t[2];
+            s += w[k] * self.specular[idx[k]];
+        }
+        (a, s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn regions_have_their_colours() {
+        let lips = material(landmarks::UPPER_LIP + Vec3::new(0.0, -2.0, 0.0), 1);
+        assert!(lips.albedo[0] > 2.0 * lips.albedo[1], "{lips:?}");
+        let pupil = material(landmarks::EYE_L + Vec3::new(0.0, -0.3, 0.0), 1);
+        assert!(pupil.albedo[0] < 0.05, "{pupil:?}");
+        let crown = material(Vec3::new(0.0, 130.0, -5.0), 1);
+        assert!(crown.albedo[0] < 0.15, "{crown:?}");
+        let cheek = material(Vec3::new(55.0, -20.0, 60.0), 1);
+        assert!(cheek.albedo[0] > 0.3 && cheek.albedo[0] > cheek.albedo[2], "{cheek:?}");
+    }
+}
