@@ -26,6 +26,10 @@ enum Command {
     /// cameras of a Multiface KRT file (`--from-krt KRT --size WxH`) with the
     /// stage's lights or those of `--lights RIG.json`.
     Rig(cmd::rig::RigArgs),
+    /// A synthetic light-stage capture (procedural subject, group-light
+    /// patterns, background plates, ground truth and environment-lit test
+    /// frames) written as a dataset v1 folder.
+    Synth(cmd::synth::SynthArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +38,7 @@ fn main() -> std::process::ExitCode {
         Command::Lights(args) => cmd::lights::run(args),
         Command::Plan(args) => cmd::plan::run(args),
         Command::Rig(args) => cmd::rig::run(args),
+        Command::Synth(args) => cmd::synth::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -3,3 +3,4 @@
 pub mod lights;
 pub mod plan;
 pub mod rig;
+pub mod synth;

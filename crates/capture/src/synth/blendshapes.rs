@@ -141,7 +141,12 @@ pub fn field(name: &str, p: Vec3) -> Vec3 {
         "mouthLeft" => Vec3::new(9.0, 0.0, -1.5) * lips(p),
         "mouthSmileLeft" => {
             Vec3::new(5.0, 7.0, -4.0) * corner_w(p, 18.0)
-                + Vec3::new(1.0, 4.0, 2.0) * bump3(p, CHEEK_L + Vec3::new(-4.0, 12.0, 4.0), Vec3::new(16.0, 14.0, 30.0))
+                + Vec3::new(1.0, 4.0, 2.0)
+                    * bump3(
+                        p,
+                        CHEEK_L + Vec3::new(-4.0, 12.0, 4.0),
+                        Vec3::new(16.0, 14.0, 30.0),
+                    )
         }
         "mouthFrownLeft" => Vec3::new(1.0, -6.0, -1.0) * corner_w(p, 15.0),
         "mouthDimpleLeft" => Vec3::new(3.0, 0.0, -4.5) * corner_w(p, 12.0),
@@ -154,7 +159,7 @@ pub fn field(name: &str, p: Vec3) -> Vec3 {
         }
         "mouthShrugUpper" => Vec3::new(0.0, 3.5, 1.5) * upper_lip(p),
         "mouthPressLeft" => {
-            (Vec3::new(0.0, -1.5, -1.5) * upper_lip(p) + Vec3::new(0.0, 2.0, -1.5) * lower_lip(p))
+            (Vec3::new(0.0, -2.5, -2.0) * upper_lip(p) + Vec3::new(0.0, 3.0, -2.0) * lower_lip(p))
                 * left_half(p)
         }
         "mouthLowerDownLeft" => Vec3::new(0.0, -6.0, 0.5) * lower_lip(p) * left_half(p),
@@ -183,8 +188,18 @@ pub fn field(name: &str, p: Vec3) -> Vec3 {
             Vec3::new(0.0, 4.0, 1.0) * bump3(p, c, Vec3::new(17.0, 13.0, 30.0))
         }
         "noseSneerLeft" => {
-            Vec3::new(0.5, 4.0, 0.5) * bump3(p, NOSTRIL_L + Vec3::new(-2.0, 9.0, 0.0), Vec3::new(10.0, 14.0, 30.0))
-                + Vec3::new(0.0, -2.0, 0.0) * bump3(p, BROW_L + Vec3::new(-17.0, 0.0, 2.0), Vec3::new(12.0, 10.0, 30.0))
+            Vec3::new(0.5, 4.0, 0.5)
+                * bump3(
+                    p,
+                    NOSTRIL_L + Vec3::new(-2.0, 9.0, 0.0),
+                    Vec3::new(10.0, 14.0, 30.0),
+                )
+                + Vec3::new(0.0, -2.0, 0.0)
+                    * bump3(
+                        p,
+                        BROW_L + Vec3::new(-17.0, 0.0, 2.0),
+                        Vec3::new(12.0, 10.0, 30.0),
+                    )
         }
         "eyeBlinkLeft" => {
             // The eye closes to a slit just below its centre: the upper lid
@@ -223,17 +238,58 @@ mod tests {
     #[test]
     fn names_are_arkit_and_unique() {
         let arkit = [
-            "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
-            "eyeSquintLeft", "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight",
-            "eyeLookOutRight", "eyeLookUpRight", "eyeSquintRight", "eyeWideRight", "jawForward",
-            "jawRight", "jawLeft", "jawOpen", "mouthClose", "mouthFunnel", "mouthPucker",
-            "mouthRight", "mouthLeft", "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft",
-            "mouthFrownRight", "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft",
-            "mouthStretchRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower",
-            "mouthShrugUpper", "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft",
-            "mouthLowerDownRight", "mouthUpperUpLeft", "mouthUpperUpRight", "browDownLeft",
-            "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight", "cheekPuff",
-            "cheekSquintLeft", "cheekSquintRight", "noseSneerLeft", "noseSneerRight", "tongueOut",
+            "eyeBlinkLeft",
+            "eyeLookDownLeft",
+            "eyeLookInLeft",
+            "eyeLookOutLeft",
+            "eyeLookUpLeft",
+            "eyeSquintLeft",
+            "eyeWideLeft",
+            "eyeBlinkRight",
+            "eyeLookDownRight",
+            "eyeLookInRight",
+            "eyeLookOutRight",
+            "eyeLookUpRight",
+            "eyeSquintRight",
+            "eyeWideRight",
+            "jawForward",
+            "jawRight",
+            "jawLeft",
+            "jawOpen",
+            "mouthClose",
+            "mouthFunnel",
+            "mouthPucker",
+            "mouthRight",
+            "mouthLeft",
+            "mouthSmileLeft",
+            "mouthSmileRight",
+            "mouthFrownLeft",
+            "mouthFrownRight",
+            "mouthDimpleLeft",
+            "mouthDimpleRight",
+            "mouthStretchLeft",
+            "mouthStretchRight",
+            "mouthRollLower",
+            "mouthRollUpper",
+            "mouthShrugLower",
+            "mouthShrugUpper",
+            "mouthPressLeft",
+            "mouthPressRight",
+            "mouthLowerDownLeft",
+            "mouthLowerDownRight",
+            "mouthUpperUpLeft",
+            "mouthUpperUpRight",
+            "browDownLeft",
+            "browDownRight",
+            "browInnerUp",
+            "browOuterUpLeft",
+            "browOuterUpRight",
+            "cheekPuff",
+            "cheekSquintLeft",
+            "cheekSquintRight",
+            "noseSneerLeft",
+            "noseSneerRight",
+            "tongueOut",
         ];
         assert_eq!(arkit.len(), 52);
         let mut seen = std::collections::HashSet::new();

@@ -37,7 +37,9 @@ impl Bvh {
             .iter()
             .enumerate()
             .map(|(k, t)| {
-                let c = (positions[t[0] as usize] + positions[t[1] as usize] + positions[t[2] as usize])
+                let c = (positions[t[0] as usize]
+                    + positions[t[1] as usize]
+                    + positions[t[2] as usize])
                     / 3.0;
                 (c, k as u32)
             })
@@ -197,7 +199,8 @@ mod tests {
         for k in 0..200 {
             let a = k as f32 * 0.731;
             let o = Vec3::new(a.sin() * 180.0, (a * 1.7).cos() * 60.0, a.cos() * 180.0);
-            let d = (Vec3::new((a * 3.1).sin() * 90.0, (a * 2.3).sin() * 90.0, 0.0) - o).normalize();
+            let d =
+                (Vec3::new((a * 3.1).sin() * 90.0, (a * 2.3).sin() * 90.0, 0.0) - o).normalize();
             let brute = m.triangles.iter().any(|t| {
                 let [p0, p1, p2] = t.map(|i| m.positions[i as usize]);
                 hit(&[p0, p1 - p0, p2 - p0], o, d, 0.0, 1e9)

@@ -86,10 +86,7 @@ impl View {
         let k = &self.camera.k;
         let px = (k[0][0] * xd as f64 + k[0][1] * yd as f64 + k[0][2]) as f32;
         let py = (k[1][1] * yd as f64 + k[1][2]) as f32;
-        Some((
-            Vec2::new((px + 0.5) * ss - 0.5, (py + 0.5) * ss - 0.5),
-            p.z,
-        ))
+        Some((Vec2::new((px + 0.5) * ss - 0.5, (py + 0.5) * ss - 0.5), p.z))
     }
 
     /// The world direction (unit) of the ray through output pixel `(x, y)`

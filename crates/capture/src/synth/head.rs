@@ -26,7 +26,7 @@ pub const CRANIUM_RADII: Vec3 = Vec3::new(78.0, 115.0, 100.0);
 /// Axis of the neck cylinder (x, z) in mm.
 pub const NECK_AXIS: Vec2 = Vec2::new(0.0, -18.0);
 /// Semi-axes of the neck's cross-section (x, z) in mm.
-pub const NECK_RADII: Vec2 = Vec2::new(50.0, 54.0);
+pub const NECK_RADII: Vec2 = Vec2::new(56.0, 58.0);
 /// Height (mm) where the neck cylinder starts below the head.
 pub const NECK_TOP_Y: f32 = -145.0;
 /// Height (mm) of the bust's flat bottom.
@@ -81,33 +81,123 @@ const fn f(c: [f32; 3], r: [f32; 3], d: [f32; 3], mirror: bool) -> Feature {
 /// The face, as displacements of the base shape.
 const FEATURES: &[Feature] = &[
     // Lower face: jaw and chin forward of the cranium, narrower jaw sides.
-    f([0.0, -86.0, 58.0], [54.0, 44.0, 62.0], [0.0, -8.0, 27.0], false),
-    f([50.0, -86.0, 18.0], [24.0, 32.0, 42.0], [4.0, -6.0, 0.0], true),
-    f([0.0, -118.0, 40.0], [40.0, 24.0, 40.0], [0.0, 4.0, 6.0], false),
+    f(
+        [0.0, -86.0, 58.0],
+        [54.0, 44.0, 62.0],
+        [0.0, -8.0, 27.0],
+        false,
+    ),
+    f(
+        [50.0, -86.0, 18.0],
+        [24.0, 32.0, 42.0],
+        [4.0, -6.0, 0.0],
+        true,
+    ),
+    f(
+        [0.0, -118.0, 40.0],
+        [40.0, 24.0, 40.0],
+        [0.0, 4.0, 2.0],
+        false,
+    ),
     // Forehead flattening and brow ridge.
-    f([0.0, 62.0, 92.0], [60.0, 30.0, 30.0], [0.0, 0.0, -4.0], false),
-    f([0.0, 36.0, 93.0], [50.0, 11.0, 30.0], [0.0, 2.0, 6.0], false),
+    f(
+        [0.0, 62.0, 92.0],
+        [60.0, 30.0, 30.0],
+        [0.0, 0.0, -4.0],
+        false,
+    ),
+    f(
+        [0.0, 36.0, 93.0],
+        [50.0, 11.0, 30.0],
+        [0.0, 2.0, 6.0],
+        false,
+    ),
     // Eye sockets, then eyeballs in them.
-    f([32.0, 15.0, 92.0], [19.0, 14.0, 28.0], [0.0, 0.0, -12.0], true),
+    f(
+        [32.0, 15.0, 92.0],
+        [19.0, 14.0, 28.0],
+        [0.0, 0.0, -12.0],
+        true,
+    ),
     f([32.0, 14.5, 88.0], [12.0, 8.0, 28.0], [0.0, 0.0, 6.5], true),
     // Nose: bridge, tip (forward and a little down), wings.
-    f([0.0, 10.0, 96.0], [9.0, 26.0, 30.0], [0.0, 0.0, 11.0], false),
-    f([0.0, -19.0, 92.0], [14.0, 14.0, 30.0], [0.0, -3.0, 21.0], false),
+    f(
+        [0.0, 10.0, 96.0],
+        [9.0, 26.0, 30.0],
+        [0.0, 0.0, 11.0],
+        false,
+    ),
+    f(
+        [0.0, -19.0, 92.0],
+        [14.0, 14.0, 30.0],
+        [0.0, -3.0, 21.0],
+        false,
+    ),
     f([13.0, -27.0, 88.0], [8.0, 7.0, 25.0], [2.5, 0.0, 7.0], true),
-    f([0.0, -33.0, 92.0], [8.0, 5.0, 25.0], [0.0, 0.0, -3.0], false),
+    f(
+        [0.0, -33.0, 92.0],
+        [8.0, 5.0, 25.0],
+        [0.0, 0.0, -3.0],
+        false,
+    ),
     // Cheekbones and cheeks.
-    f([45.0, -2.0, 75.0], [21.0, 15.0, 32.0], [3.0, 0.0, 5.0], true),
-    f([40.0, -45.0, 70.0], [18.0, 22.0, 30.0], [0.0, 0.0, -3.0], true),
+    f(
+        [45.0, -2.0, 75.0],
+        [21.0, 15.0, 32.0],
+        [3.0, 0.0, 5.0],
+        true,
+    ),
+    f(
+        [40.0, -45.0, 70.0],
+        [18.0, 22.0, 30.0],
+        [0.0, 0.0, -3.0],
+        true,
+    ),
     // Lips and the line between them.
-    f([0.0, -48.5, 90.0], [22.0, 7.5, 30.0], [0.0, 0.0, 6.0], false),
-    f([0.0, -62.0, 88.0], [19.0, 8.0, 30.0], [0.0, 0.0, 6.0], false),
-    f([0.0, -55.5, 95.0], [25.0, 2.6, 35.0], [0.0, 0.0, -3.5], false),
-    f([0.0, -72.0, 88.0], [18.0, 5.0, 30.0], [0.0, 0.0, -3.0], false),
+    f(
+        [0.0, -48.5, 90.0],
+        [22.0, 7.5, 30.0],
+        [0.0, 0.0, 6.0],
+        false,
+    ),
+    f(
+        [0.0, -62.0, 88.0],
+        [19.0, 8.0, 30.0],
+        [0.0, 0.0, 6.0],
+        false,
+    ),
+    f(
+        [0.0, -55.5, 95.0],
+        [25.0, 2.6, 35.0],
+        [0.0, 0.0, -3.5],
+        false,
+    ),
+    f(
+        [0.0, -72.0, 88.0],
+        [18.0, 5.0, 30.0],
+        [0.0, 0.0, -3.0],
+        false,
+    ),
     // Chin.
-    f([0.0, -93.0, 78.0], [21.0, 15.0, 30.0], [0.0, -2.0, 8.0], false),
+    f(
+        [0.0, -93.0, 78.0],
+        [21.0, 15.0, 30.0],
+        [0.0, -2.0, 8.0],
+        false,
+    ),
     // Ears and temples.
-    f([76.0, 8.0, -12.0], [18.0, 30.0, 16.0], [14.0, 0.0, 0.0], true),
-    f([68.0, 42.0, 40.0], [20.0, 25.0, 30.0], [-4.0, 0.0, 0.0], true),
+    f(
+        [76.0, 8.0, -12.0],
+        [18.0, 30.0, 16.0],
+        [10.0, 0.0, 0.0],
+        true,
+    ),
+    f(
+        [68.0, 42.0, 40.0],
+        [20.0, 25.0, 30.0],
+        [-4.0, 0.0, 0.0],
+        true,
+    ),
 ];
 
 /// Where the parts of `v` end: cranium, the curve into the neck, the neck.
@@ -126,28 +216,33 @@ pub fn azimuth(u: f32) -> f32 {
 }
 
 /// Cranium polar angle (from the crown) of `s = v / V_HEAD` in `[0, 1]`:
-/// denser between the brows and the chin.
+/// `theta(s)` integrates a density (angle per unit `s`) that dips around the
+/// face, so that rings crowd there; piecewise linear over a table.
 fn polar(s: f32) -> f32 {
-    // theta(s) integrates a density (angle per unit s) that dips around the
-    // face, so that rings crowd there; piecewise linear over N cells.
-    const N: usize = 64;
-    let density = |t: f32| 1.0 - 0.45 * (-((t - 0.68) / 0.22).powi(2)).exp();
-    let total: f32 = (0..N).map(|i| density((i as f32 + 0.5) / N as f32)).sum();
+    const N: usize = 256;
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let density = |t: f32| 1.0 - 0.45 * (-((t - 0.68) / 0.22) * ((t - 0.68) / 0.22)).exp();
+        let mut acc = vec![0.0f32; N + 1];
+        for i in 0..N {
+            acc[i + 1] = acc[i] + density((i as f32 + 0.5) / N as f32);
+        }
+        let total = acc[N];
+        acc.iter().map(|a| a / total).collect()
+    });
     let x = s.clamp(0.0, 1.0) * N as f32;
-    let k = x.floor() as usize;
-    let part: f32 = (0..k.min(N)).map(|i| density((i as f32 + 0.5) / N as f32)).sum();
-    let frac = if k < N {
-        (x - k as f32) * density((k as f32 + 0.5) / N as f32)
-    } else {
-        0.0
-    };
-    THETA_MAX * (part + frac) / total
+    let k = (x.floor() as usize).min(N - 1);
+    THETA_MAX * (table[k] + (table[k + 1] - table[k]) * (x - k as f32))
 }
 
 fn cranium(theta: f32, phi: f32) -> Vec3 {
     CRANIUM_CENTRE
         + CRANIUM_RADII
-            * Vec3::new(theta.sin() * phi.sin(), theta.cos(), theta.sin() * phi.cos())
+            * Vec3::new(
+                theta.sin() * phi.sin(),
+                theta.cos(),
+                theta.sin() * phi.cos(),
+            )
 }
 
 fn neck(phi: f32, y: f32) -> Vec3 {
@@ -169,9 +264,8 @@ pub fn base(u: f32, v: f32) -> Vec3 {
         let s = (v - V_HEAD) / (V_CURVE - V_HEAD);
         let p0 = cranium(THETA_MAX, phi);
         let t = THETA_MAX;
-        let d0 = (CRANIUM_RADII
-            * Vec3::new(t.cos() * phi.sin(), -t.sin(), t.cos() * phi.cos()))
-        .normalize();
+        let d0 = (CRANIUM_RADII * Vec3::new(t.cos() * phi.sin(), -t.sin(), t.cos() * phi.cos()))
+            .normalize();
         let p1 = neck(phi, NECK_TOP_Y);
         let len = (p1 - p0).length();
         let (m0, m1) = (d0 * len, Vec3::new(0.0, -len, 0.0));
@@ -238,9 +332,9 @@ pub fn bust(rings: usize, segments: usize) -> Bust {
             let u = s as f32 / segments as f32;
             positions.push(surface(u, v));
             uvs.push(Vec2::new(u, v));
-            let twin = if r == 0 || r == rings {
-                r * cols
-            } else if s == segments {
+            // Poles weld to their row's first vertex, the seam column to
+            // column 0.
+            let twin = if r == 0 || r == rings || s == segments {
                 r * cols
             } else {
                 r * cols + s

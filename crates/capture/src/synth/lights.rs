@@ -24,7 +24,13 @@ impl Emitters {
         let position: Vec<Vec3> = rig
             .lights
             .iter()
-            .map(|l| Vec3::new(l.position[0] as f32, l.position[1] as f32, l.position[2] as f32))
+            .map(|l| {
+                Vec3::new(
+                    l.position[0] as f32,
+                    l.position[1] as f32,
+                    l.position[2] as f32,
+                )
+            })
             .collect();
         Emitters {
             axis: position.iter().map(|p| -p.normalize()).collect(),

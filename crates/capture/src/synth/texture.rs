@@ -66,7 +66,11 @@ pub fn material(p: Vec3, seed: u32) -> Material {
     let (d, h) = cellular(p / 3.6, seed ^ 0x2222);
     if h < 0.45 * freckle_zone {
         let spot = smoothstep(0.28, 0.12, d);
-        albedo = mix3(albedo, scale3([0.45, 0.25, 0.15], 0.9 + 0.3 * h), 0.7 * spot);
+        albedo = mix3(
+            albedo,
+            scale3([0.45, 0.25, 0.15], 0.9 + 0.3 * h),
+            0.7 * spot,
+        );
     }
     // A few moles anywhere on the skin.
     let (d, h) = cellular(p / 26.0, seed ^ 0x3333);
@@ -85,7 +89,8 @@ pub fn material(p: Vec3, seed: u32) -> Material {
     let dx = p.x;
     let top = m.y + 7.0 * (1.0 - (dx / 24.0).powi(2)) - 1.8 * bump((dx / 5.0).powi(2));
     let bottom = m.y - 9.0 * (1.0 - (dx / 21.0).powi(2));
-    let lip = smoothstep(top + 0.8, top - 0.8, p.y) * smoothstep(bottom - 0.8, bottom + 0.8, p.y) * front;
+    let lip =
+        smoothstep(top + 0.8, top - 0.8, p.y) * smoothstep(bottom - 0.8, bottom + 0.8, p.y) * front;
     if lip > 0.0 {
         let tone = scale3([0.46, 0.12, 0.11], 0.9 + 0.2 * fine);
         albedo = mix3(albedo, tone, lip);
@@ -118,11 +123,19 @@ pub fn material(p: Vec3, seed: u32) -> Material {
         if inside > 0.0 {
             let r = (ex * ex + (ey + 0.3) * (ey + 0.3)).sqrt();
             let sclera = [0.70, 0.64, 0.60];
-            let iris_tone = mix3([0.16, 0.10, 0.05], [0.30, 0.24, 0.12], fbm(Vec3::new(r, ex.atan2(ey) * 3.0, 0.0), 0.8, 2, seed ^ 0x5555));
+            let iris_tone = mix3(
+                [0.16, 0.10, 0.05],
+                [0.30, 0.24, 0.12],
+                fbm(Vec3::new(r, ex.atan2(ey) * 3.0, 0.0), 0.8, 2, seed ^ 0x5555),
+            );
             let mut c = mix3(sclera, iris_tone, smoothstep(5.6, 5.0, r));
             c = mix3(c, [0.015, 0.012, 0.01], smoothstep(2.4, 1.9, r));
             let lash = smoothstep(half_h - 1.2, half_h - 0.2, ey.abs());
-            c = mix3(c, [0.03, 0.02, 0.02], lash * if ey > 0.0 { 0.9 } else { 0.5 });
+            c = mix3(
+                c,
+                [0.03, 0.02, 0.02],
+                lash * if ey > 0.0 { 0.9 } else { 0.5 },
+            );
             albedo = mix3(albedo, c, inside);
             spec = spec * (1.0 - inside) + 0.25 * inside;
             shininess = shininess * (1.0 - inside) + 90.0 * inside;
@@ -133,7 +146,12 @@ pub fn material(p: Vec3, seed: u32) -> Material {
     let line = hairline(alpha) + 4.0 * (fbm(p, 6.0, 2, seed ^ 0x6666) - 0.5);
     let hair = smoothstep(line - 2.0, line + 3.0, p.y) * smoothstep(-150.0, -90.0, p.y);
     if hair > 0.0 {
-        let strands = fbm(Vec3::new(p.x * 1.5, p.y * 0.25, p.z * 1.5), 1.0, 3, seed ^ 0x7777);
+        let strands = fbm(
+            Vec3::new(p.x * 1.5, p.y * 0.25, p.z * 1.5),
+            1.0,
+            3,
+            seed ^ 0x7777,
+        );
         let tone = scale3([0.07, 0.045, 0.03], 0.6 + 0.8 * strands);
         albedo = mix3(albedo, tone, hair);
         spec = spec * (1.0 - hair) + 0.05 * strands * hair;
@@ -165,7 +183,10 @@ impl Textures {
             .into_par_iter()
             .map(|k| {
                 let (i, j) = (k % size, k / size);
-                let uv = Vec2::new((i as f32 + 0.5) / size as f32, (j as f32 + 0.5) / size as f32);
+                let uv = Vec2::new(
+                    (i as f32 + 0.5) / size as f32,
+                    (j as f32 + 0.5) / size as f32,
+                );
                 material(head::surface(uv.x, uv.y), seed)
             })
             .collect();
@@ -189,7 +210,12 @@ impl Textures {
         let i1 = (i0 + 1) % n;
         let j0 = y0 as usize;
         let j1 = (j0 + 1).min(n - 1);
-        let w = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let w = [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ];
         let idx = [j0 * n + i0, j0 * n + i1, j1 * n + i0, j1 * n + i1];
         let mut a = [0.0f32; 3];
         let mut s = 0.0;
@@ -217,6 +243,9 @@ mod tests {
         let crown = material(Vec3::new(0.0, 130.0, -5.0), 1);
         assert!(crown.albedo[0] < 0.15, "{crown:?}");
         let cheek = material(Vec3::new(55.0, -20.0, 60.0), 1);
-        assert!(cheek.albedo[0] > 0.3 && cheek.albedo[0] > cheek.albedo[2], "{cheek:?}");
+        assert!(
+            cheek.albedo[0] > 0.3 && cheek.albedo[0] > cheek.albedo[2],
+            "{cheek:?}"
+        );
     }
 }

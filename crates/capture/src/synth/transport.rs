@@ -2,7 +2,7 @@
 //! light vector.
 //!
 //! [`Transport::compute`] finds, once per frame and for every vertex, the
-//! lights it sees (a shadow ray per light through the [`Bvh`]) and their
+//! lights it sees (per-light shadow maps, [`super::shadow`]) and their
 //! irradiance at intensity 1.0. [`Transport::shade`] then weights those by a
 //! light vector: the diffuse radiance per unit albedo (`E / pi`, camera
 //! independent) and, per camera, the normalised Blinn-Phong radiance per
@@ -11,15 +11,12 @@
 //! exactly linear in it (up to float rounding): the same per-light transport
 //! whatever the pattern.
 
-use super::bvh::Bvh;
 use super::lights::Emitters;
+use super::shadow;
 use glam::Vec3;
 use rayon::prelude::*;
 use std::f32::consts::PI;
 use travatar_core::envmap::LightVector;
-
-/// Shadow rays start this far (mm) off the surface along the normal.
-const SHADOW_OFFSET: f32 = 0.4;
 
 /// Lights seen by each vertex of one posed mesh.
 #[derive(Clone, Debug)]
@@ -61,56 +58,51 @@ fn channels(l: &LightVector) -> Channels<'_> {
 }
 
 impl Transport {
-    /// Visibility and irradiance of every light at every vertex.
-    pub fn compute(positions: &[Vec3], normals: &[Vec3], emitters: &Emitters, bvh: &Bvh) -> Transport {
+    /// Visibility (shadow maps of `shadow_res` texels, see
+    /// [`super::shadow`]) and irradiance of every light at every vertex.
+    pub fn compute(
+        positions: &[Vec3],
+        normals: &[Vec3],
+        triangles: &[[u32; 3]],
+        emitters: &Emitters,
+        shadow_res: usize,
+    ) -> Transport {
         assert!(emitters.len() <= u16::MAX as usize + 1, "too many lights");
-        const CHUNK: usize = 128;
-        let parts: Vec<(Vec<u32>, Vec<u16>, Vec<f32>, Vec<Vec3>)> = positions
-            .par_chunks(CHUNK)
-            .zip(normals.par_chunks(CHUNK))
-            .map(|(ps, ns)| {
-                let mut counts = Vec::with_capacity(ps.len());
-                let (mut li, mut ir, mut di) = (Vec::new(), Vec::new(), Vec::new());
-                for (&x, &n) in ps.iter().zip(ns) {
-                    let before = li.len();
-                    let origin = x + n * SHADOW_OFFSET;
-                    for i in 0..emitters.len() {
-                        let (e, l) = emitters.irradiance(i, x, n);
-                        if e <= 0.0 {
-                            continue;
-                        }
-                        let far = (emitters.position[i] - origin).length();
-                        if bvh.occluded(origin, l, 0.05, far) {
-                            continue;
-                        }
-                        li.push(i as u16);
-                        ir.push(e);
-                        di.push(l);
-                    }
-                    counts.push((li.len() - before) as u32);
-                }
-                (counts, li, ir, di)
-            })
-            .collect();
-        let total: usize = parts.iter().map(|p| p.1.len()).sum();
-        let mut t = Transport {
-            offsets: Vec::with_capacity(positions.len() + 1),
-            light: Vec::with_capacity(total),
-            irradiance: Vec::with_capacity(total),
-            dir: Vec::with_capacity(total),
-        };
-        t.offsets.push(0);
-        let mut acc = 0u32;
-        for (counts, li, ir, di) in parts {
-            for c in counts {
-                acc += c;
-                t.offsets.push(acc);
+        let vis = shadow::visibility(positions, normals, triangles, emitters, shadow_res);
+        // Light-major to vertex-major (a counting sort; lights stay in rig
+        // order within a vertex).
+        let n = positions.len();
+        let mut offsets = vec![0u32; n + 1];
+        for lv in &vis {
+            for &(v, _) in lv {
+                offsets[v as usize + 1] += 1;
             }
-            t.light.extend(li);
-            t.irradiance.extend(ir);
-            t.dir.extend(di);
         }
-        t
+        for v in 0..n {
+            offsets[v + 1] += offsets[v];
+        }
+        let total = offsets[n] as usize;
+        let mut next = offsets.clone();
+        let mut light = vec![0u16; total];
+        let mut irradiance = vec![0.0f32; total];
+        let mut dir = vec![Vec3::ZERO; total];
+        for (i, lv) in vis.iter().enumerate() {
+            for &(v, s) in lv {
+                let v = v as usize;
+                let (e, l) = emitters.irradiance(i, positions[v], normals[v]);
+                let q = next[v] as usize;
+                next[v] += 1;
+                light[q] = i as u16;
+                irradiance[q] = e * s;
+                dir[q] = l;
+            }
+        }
+        Transport {
+            offsets,
+            light,
+            irradiance,
+            dir,
+        }
     }
 
     /// Number of (vertex, visible light) pairs.
@@ -160,6 +152,10 @@ impl Transport {
                     *d = self.sum(r.clone(), &ch, |_| 1.0 / PI);
                     let s = shininess[v];
                     let norm = (s + 8.0) / (8.0 * PI);
+                    // Below this n.h the lobe is under 1e-3 of its peak:
+                    // skipped (a fixed property of the geometry, so the
+                    // shading stays linear in the light).
+                    let cut = (1e-3f32).powf(1.0 / s);
                     facing.clear();
                     for (k, &eye) in eyes.iter().enumerate() {
                         let e = (eye - x).normalize();
@@ -177,11 +173,7 @@ impl Transport {
                                 return 0.0;
                             }
                             let nh = (nl + ne) / h2.sqrt();
-                            if nh <= 0.0 {
-                                0.0
-                            } else {
-                                norm * nh.powf(s)
-                            }
+                            if nh <= cut { 0.0 } else { norm * nh.powf(s) }
                         };
                         spec[j * nv + k] = self.sum(r.clone(), &ch, lobe);
                     }

@@ -1,0 +1,69 @@
+//! `travatar-capture synth --preset tiny|small|paper --out DATASET [--seed S]`:
+//! a synthetic light-stage capture written as a dataset v1 folder (see
+//! `travatar_capture::synth`).
+
+use anyhow::Context;
+use std::path::PathBuf;
+use travatar_capture::synth::{self, Options, Preset, SynthConfig, preset::default_env_dir};
+
+/// Arguments of `travatar-capture synth`.
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// Size of the capture: tiny (8 cameras, 64 px, 48 frames), small (24
+    /// cameras, 256 px, 600 frames) or paper (24 cameras, 1280 px, 10,200
+    /// frames).
+    #[arg(long, value_enum)]
+    pub preset: Preset,
+    /// The dataset folder to write (new, empty, or an earlier dataset).
+    #[arg(long, value_name = "DATASET")]
+    pub out: PathBuf,
+    /// Seed of the subject's skin detail, the performance and the light order.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+    /// Number of training frames instead of the preset's.
+    #[arg(long, value_name = "N")]
+    pub frames: Option<usize>,
+    /// Folder with studio.exr, sunset.exr and forest.exr for the test frames.
+    #[arg(long, value_name = "DIR")]
+    pub env_dir: Option<PathBuf>,
+    /// Also write an sRGB contact sheet (one frame from every camera, then
+    /// the front camera under each environment map) to this PNG.
+    #[arg(long, value_name = "PNG")]
+    pub contact_sheet: Option<PathBuf>,
+    /// The frame shown on the contact sheet (default: the middle one).
+    #[arg(long, value_name = "N")]
+    pub contact_frame: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `travatar-capture synth`.
+pub fn run(args: SynthArgs) -> anyhow::Result<()> {
+    let env_dir = args.env_dir.clone().unwrap_or_else(default_env_dir);
+    let mut config = SynthConfig::new(args.preset, args.seed, &env_dir);
+    if let Some(n) = args.frames {
+        anyhow::ensure!(n > 0, "--frames must be at least 1");
+        config.frames = n;
+    }
+    let options = Options {
+        progress: !args.quiet,
+        contact_sheet: args.contact_sheet.clone(),
+        contact_frame: args.contact_frame,
+    };
+    let s = synth::synthesise(&config, &args.out, &options)
+        .with_context(|| format!("synthetic capture into {}", args.out.display()))?;
+    eprintln!(
+        "wrote {}: {} frames + {} test frames x {} cameras ({} vertices) in {:.1} s ({:.2} frames/s); {} of {} samples clipped",
+        args.out.display(),
+        s.frames,
+        s.test_frames,
+        s.cameras,
+        s.vertices,
+        s.seconds,
+        (s.frames + s.test_frames) as f64 / s.seconds,
+        s.clipped,
+        s.samples
+    );
+    Ok(())
+}

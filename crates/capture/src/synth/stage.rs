@@ -1,0 +1,340 @@
+//! The synthetic light stage, set up once: the rig at the preset's image
+//! size, the subject (bust, blendshapes, textures), the emitters and the
+//! wall's per-light basis for every camera. [`Stage::pose`] puts the subject
+//! in an expression and head pose and computes its light transport;
+//! [`Stage::shoot`] takes every camera's picture and background plate under
+//! a light vector.
+
+use super::blendshapes;
+use super::camera::{View, scale_camera};
+use super::head::{self, vertex_normals};
+use super::lights::Emitters;
+use super::performance::Pose;
+use super::preset::SynthConfig;
+use super::raster::{Foreground, Surface, rasterise};
+use super::texture::{Textures, material};
+use super::transport::Transport;
+use super::wall::WallBasis;
+use anyhow::{Result, bail};
+use glam::Vec3;
+use rayon::prelude::*;
+use travatar_core::envmap::LightVector;
+use travatar_core::imageio::LinearImage;
+use travatar_core::mesh::Mesh;
+use travatar_core::rig::Rig;
+#[cfg(doc)]
+use travatar_core::rig::stage;
+
+/// The subject in one expression and pose, with its light transport.
+#[derive(Clone, Debug)]
+pub struct Posed {
+    /// World positions (mm).
+    pub positions: Vec<Vec3>,
+    /// Unit vertex normals.
+    pub normals: Vec<Vec3>,
+    /// Visible irradiance of every light at every vertex.
+    pub transport: Transport,
+}
+
+/// One exposure of every camera: the picture and the empty stage.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shot {
+    /// Per camera (rig order): the subject over the background.
+    pub images: Vec<LinearImage>,
+    /// Per camera: the background plate (the stage without the subject).
+    pub backgrounds: Vec<LinearImage>,
+}
+
+/// The prepared stage.
+#[derive(Clone, Debug)]
+pub struct Stage {
+    /// The rig written with the data: all lights, the chosen cameras at the
+    /// preset's size.
+    pub rig: Rig,
+    /// One view per rig camera.
+    pub views: Vec<View>,
+    /// The template: rest bust with its blendshapes and face weight.
+    pub template: Mesh,
+    /// Welded twin of every vertex.
+    pub weld: Vec<u32>,
+    /// Blinn-Phong exponent per vertex.
+    pub shininess: Vec<f32>,
+    /// Albedo and specular maps.
+    pub textures: Textures,
+    /// The lights.
+    pub emitters: Emitters,
+    /// Per camera, the wall's per-light basis.
+    pub walls: Vec<WallBasis>,
+    /// Samples per pixel per axis.
+    pub supersample: usize,
+    /// Texels per side of the per-light shadow maps.
+    pub shadow_res: usize,
+    eyes: Vec<Vec3>,
+}
+
+impl Stage {
+    /// Sets up the stage for `config`.
+    pub fn new(config: &SynthConfig) -> Result<Stage> {
+        let full = stage_rig();
+        let mut cameras = Vec::new();
+        if config.cameras.is_empty() {
+            cameras = full.cameras.clone();
+        } else {
+            for name in &config.cameras {
+                match full.camera(name) {
+                    Some(c) => cameras.push(c.clone()),
+                    None => bail!("the stage has no camera {name:?}"),
+                }
+            }
+        }
+        let rig = Rig {
+            cameras: cameras
+                .iter()
+                .map(|c| scale_camera(c, config.long_side))
+                .collect(),
+            ..full
+        };
+        rig.validate().map_err(anyhow::Error::msg)?;
+        let views: Vec<View> = rig.cameras.iter().cloned().map(View::new).collect();
+        let bust = head::bust(config.rings, config.segments);
+        let mut template = bust.mesh;
+        blendshapes::add_to(&mut template);
+        let seed = config.seed as u32 ^ (config.seed >> 32) as u32;
+        let shininess = template
+            .positions
+            .iter()
+            .map(|&p| material(p, seed).shininess)
+            .collect();
+        let textures = Textures::paint(config.texture_size, seed);
+        let emitters = Emitters::new(&rig);
+        let walls = views
+            .iter()
+            .map(|v| WallBasis::new(v, &emitters, config.wall_long_side))
+            .collect();
+        Ok(Stage {
+            eyes: views.iter().map(|v| v.centre).collect(),
+            rig,
+            views,
+            template,
+            weld: bust.weld,
+            shininess,
+            textures,
+            emitters,
+            walls,
+            supersample: config.supersample.max(1),
+            shadow_res: config.shadow_res.max(16),
+        })
+    }
+
+    /// Vertex positions (world mm) for blendshape `weights` (template
+    /// order) and head `pose`.
+    pub fn positions(&self, weights: &[f32], pose: &Pose) -> Vec<Vec3> {
+        let local = self
+            .template
+            .blend(weights)
+            .expect("one weight per blendshape");
+        local.into_iter().map(|p| pose.apply(p)).collect()
+    }
+
+    /// The subject in an expression and pose, with its light transport.
+    pub fn pose(&self, weights: &[f32], pose: &Pose) -> Posed {
+        let positions = self.positions(weights, pose);
+        let normals = vertex_normals(&positions, &self.template.triangles, &self.weld);
+        let transport = Transport::compute(
+            &positions,
+            &normals,
+            &self.template.triangles,
+            &self.emitters,
+            self.shadow_res,
+        );
+        Posed {
+            positions,
+            normals,
+            transport,
+        }
+    }
+
+    /// Every camera's foreground (premultiplied) under `light`.
+    pub fn foregrounds(&self, posed: &Posed, light: &LightVector) -> Vec<Foreground> {
+        let rad = posed.transport.shade(
+            &posed.positions,
+            &posed.normals,
+            &self.shininess,
+            &self.eyes,
+            light,
+        );
+        (0..self.views.len())
+            .into_par_iter()
+            .map(|k| {
+                let surface = Surface {
+                    positions: &posed.positions,
+                    triangles: &self.template.triangles,
+                    uvs: &self.template.uvs,
+                    diffuse: &rad.diffuse,
+                    specular: &rad.specular,
+                    stride: rad.n_views,
+                    offset: k,
+                    textures: &self.textures,
+                };
+                rasterise(&self.views[k], &surface, self.supersample)
+            })
+            .collect()
+    }
+
+    /// Every camera's picture and background plate under `light`.
+    pub fn shoot(&self, posed: &Posed, light: &LightVector) -> Shot {
+        let fgs = self.foregrounds(posed, light);
+        let (images, backgrounds) = fgs
+            .into_par_iter()
+            .enumerate()
+            .map(|(k, fg)| {
+                let bg = self.walls[k].render(light);
+                let img: Vec<[f32; 3]> = fg
+                    .rgb
+                    .iter()
+                    .zip(&fg.alpha)
+                    .zip(&bg)
+                    .map(|((f, &a), b)| [0, 1, 2].map(|c| f[c] + (1.0 - a) * b[c]))
+                    .collect();
+                let cam = &self.rig.cameras[k];
+                (
+                    to_image(cam.width, cam.height, cam.mono, &img),
+                    to_image(cam.width, cam.height, cam.mono, &bg),
+                )
+            })
+            .unzip();
+        Shot {
+            images,
+            backgrounds,
+        }
+    }
+}
+
+/// The paper's stage ([`stage::lightstage`]), read from the shipped
+/// `assets/rigs/lightstage-356.json` (generating it takes a second).
+pub fn stage_rig() -> Rig {
+    let text = include_str!("../../../../assets/rigs/lightstage-356.json");
+    Rig::from_json(
+        text,
+        std::path::Path::new("assets/rigs/lightstage-356.json"),
+    )
+    .expect("the shipped stage rig is valid")
+}
+
+/// An RGB buffer as a linear image: grey (Rec. 709 luminance, one channel)
+/// for a monochrome camera.
+pub fn to_image(width: u32, height: u32, mono: bool, rgb: &[[f32; 3]]) -> LinearImage {
+    let data: Vec<f32> = if mono {
+        rgb.iter()
+            .map(|p| 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2])
+            .collect()
+    } else {
+        rgb.iter().flatten().copied().collect()
+    };
+    LinearImage::new(width, height, if mono { 1 } else { 3 }, data).expect("sizes match")
+}
+
+/// A light vector with the same intensities in every channel.
+pub fn white(light: &[f32]) -> LightVector {
+    LightVector {
+        r: light.to_vec(),
+        g: light.to_vec(),
+        b: light.to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::synth::preset::{Preset, default_env_dir};
+    #[test]
+    #[ignore]
+    fn time_parts() {
+        for preset in [Preset::Tiny, Preset::Small] {
+            let c = SynthConfig::new(preset, 0, &default_env_dir());
+            let t = std::time::Instant::now();
+            let stage = Stage::new(&c).unwrap();
+            eprintln!(
+                "{preset:?} setup {:?} threads {}",
+                t.elapsed(),
+                rayon::current_num_threads()
+            );
+            let w = vec![0.0; stage.template.morph_targets.len()];
+            let t = std::time::Instant::now();
+            let positions = stage.positions(&w, &Pose::IDENTITY);
+            let normals = vertex_normals(&positions, &stage.template.triangles, &stage.weld);
+            let tr = Transport::compute(
+                &positions,
+                &normals,
+                &stage.template.triangles,
+                &stage.emitters,
+                stage.shadow_res,
+            );
+            eprintln!("transport {:?} entries {}", t.elapsed(), tr.len());
+            let posed = Posed {
+                positions,
+                normals,
+                transport: tr,
+            };
+            let l = white(&vec![0.05; stage.emitters.len()]);
+            let t = std::time::Instant::now();
+            let _ = posed.transport.shade(
+                &posed.positions,
+                &posed.normals,
+                &stage.shininess,
+                &stage.eyes,
+                &l,
+            );
+            eprintln!("shade {:?}", t.elapsed());
+            let t = std::time::Instant::now();
+            let _ = stage.foregrounds(&posed, &l);
+            eprintln!("shade+raster {:?}", t.elapsed());
+            let t = std::time::Instant::now();
+            let _ = stage.shoot(&posed, &l);
+            eprintln!("shoot {:?}", t.elapsed());
+        }
+    }
+}
+
+#[cfg(test)]
+mod rig_tests {
+    #[test]
+    fn shipped_rig_is_the_generated_stage() {
+        assert_eq!(super::stage_rig(), travatar_core::rig::stage::lightstage());
+    }
+}
+
+#[cfg(test)]
+mod look {
+    use super::*;
+    use crate::synth::performance::EXPRESSIONS;
+    use crate::synth::preset::{Preset, default_env_dir};
+    /// Writes /tmp/expressions.png: every predefined expression, front camera.
+    #[test]
+    #[ignore]
+    fn expression_sheet() {
+        let mut c = SynthConfig::new(Preset::Small, 0, &default_env_dir());
+        c.cameras = vec!["400001".into(), "400111".into()];
+        c.long_side = 256;
+        let stage = Stage::new(&c).unwrap();
+        let light = white(&vec![0.08; stage.emitters.len()]);
+        let mut images = Vec::new();
+        for (_, pairs) in EXPRESSIONS {
+            let mut w = vec![0.0; stage.template.morph_targets.len()];
+            for (n, v) in pairs.iter() {
+                w[crate::synth::blendshapes::index(n).unwrap()] = *v;
+            }
+            let posed = stage.pose(&w, &Pose::IDENTITY);
+            let shot = stage.shoot(&posed, &light);
+            images.push(shot.images[0].clone());
+            images.push(shot.images[1].clone());
+        }
+        let tiles: Vec<_> = images.iter().map(|i| (i, 0.5f32)).collect();
+        crate::synth::preview::contact_sheet(
+            &tiles,
+            10,
+            std::path::Path::new("/tmp/expressions.png"),
+        )
+        .unwrap();
+    }
+}
