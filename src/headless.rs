@@ -1,0 +1,203 @@
+//! Headless capture: reads render-target images back to the CPU after each
+//! frame's rendering, for tests and for the example's `--headless` mode
+//! (where there is no window). Like bevy's `headless_renderer` example, the
+//! copy runs in the render world after `RenderSystems::Render` and hands the
+//! pixels to the main world through shared memory ([`CaptureSink`]), since
+//! the world is gone after `App::run` returns.
+
+use crate::render::prepare::MarchStats;
+use bevy::prelude::*;
+use bevy::render::render_asset::RenderAssets;
+use bevy::render::render_resource::{
+    BufferDescriptor, BufferUsages, CommandEncoderDescriptor, MapMode, PollType,
+    TexelCopyBufferInfo, TexelCopyBufferLayout, TextureFormat,
+};
+use bevy::render::renderer::{RenderDevice, RenderQueue};
+use bevy::render::texture::GpuImage;
+use bevy::render::{Extract, ExtractSchedule, Render, RenderApp, RenderSystems};
+use std::sync::{Arc, Mutex};
+
+/// One read-back image.
+#[derive(Clone, Debug)]
+pub struct CapturedFrame {
+    /// Render frames captured before this one by this plugin (0-based).
+    pub index: u64,
+    /// Avatar draws the marcher encoded in this frame, over all views: a
+    /// frame with the expected count is known to show the avatars.
+    pub avatar_draws: u32,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// The texture's format.
+    pub format: TextureFormat,
+    /// Tightly packed rows, top row first.
+    pub data: Vec<u8>,
+}
+
+impl CapturedFrame {
+    /// Linear RGBA floats, 4 per pixel: `Rgba32Float` as is, 8-bit sRGB
+    /// decoded, 8-bit unorm divided by 255; `None` for other formats.
+    pub fn to_linear_rgba(&self) -> Option<Vec<f32>> {
+        match self.format {
+            TextureFormat::Rgba32Float => Some(bytemuck::pod_collect_to_vec(&self.data)),
+            TextureFormat::Rgba8Unorm => Some(self.data.iter().map(|&b| b as f32 / 255.0).collect()),
+            TextureFormat::Rgba8UnormSrgb => Some(
+                self.data
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &b)| {
+                        let v = b as f32 / 255.0;
+                        if i % 4 == 3 {
+                            v
+                        } else if v <= 0.04045 {
+                            v / 12.92
+                        } else {
+                            ((v + 0.055) / 1.055).powf(2.4)
+                        }
+                    })
+                    .collect(),
+            ),
+            _ => None,
+        }
+    }
+
+    /// Linear RGB, 3 floats per pixel (alpha dropped).
+    pub fn to_linear_rgb(&self) -> Option<Vec<f32>> {
+        let rgba = self.to_linear_rgba()?;
+        Some(
+            rgba.chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect(),
+        )
+    }
+}
+
+/// Where captured frames go: the newest frame and the count of frames seen.
+#[derive(Clone, Default, Debug)]
+pub struct CaptureSink(Arc<Mutex<Option<CapturedFrame>>>);
+
+impl CaptureSink {
+    /// The newest frame, taken out (the next call sees only newer ones).
+    pub fn take(&self) -> Option<CapturedFrame> {
+        self.0.lock().unwrap().take()
+    }
+
+    fn put(&self, f: CapturedFrame) {
+        *self.0.lock().unwrap() = Some(f);
+    }
+}
+
+/// Put on any entity: its `image` (a camera's render target; it needs
+/// `TextureUsages::COPY_SRC`) is read back after every frame into `sink`.
+#[derive(Component, Clone, Debug)]
+pub struct CaptureImage {
+    /// The render target.
+    pub image: Handle<Image>,
+    /// Receives the frames.
+    pub sink: CaptureSink,
+}
+
+#[derive(Resource, Default)]
+struct Captures(Vec<CaptureImage>);
+
+#[derive(Resource, Default)]
+struct CaptureCount(u64);
+
+/// Reads back every [`CaptureImage`] each frame.
+pub struct HeadlessCapturePlugin;
+
+impl Plugin for HeadlessCapturePlugin {
+    fn build(&self, app: &mut App) {
+        let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
+            return;
+        };
+        render_app
+            .init_resource::<Captures>()
+            .init_resource::<CaptureCount>()
+            .init_resource::<MarchStats>()
+            .add_systems(ExtractSchedule, extract_captures)
+            .add_systems(
+                Render,
+                read_back
+                    .after(RenderSystems::Render)
+                    .before(RenderSystems::Cleanup),
+            );
+    }
+}
+
+fn extract_captures(mut out: ResMut<Captures>, q: Extract<Query<&CaptureImage>>) {
+    out.0 = q.iter().cloned().collect();
+}
+
+fn read_back(
+    captures: Res<Captures>,
+    images: Res<RenderAssets<GpuImage>>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    stats: Option<Res<MarchStats>>,
+    mut count: ResMut<CaptureCount>,
+) {
+    for c in &captures.0 {
+        let Some(img) = images.get(&c.image) else {
+            continue;
+        };
+        let format = img.texture_descriptor.format;
+        let size = img.texture_descriptor.size;
+        let Some(px) = format.block_copy_size(None) else {
+            continue;
+        };
+        let row = (size.width * px) as usize;
+        let padded = RenderDevice::align_copy_bytes_per_row(row);
+        let buffer = device.create_buffer(&BufferDescriptor {
+            label: Some("travatar_capture"),
+            size: (padded * size.height as usize) as u64,
+            usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor::default());
+        encoder.copy_texture_to_buffer(
+            img.texture.as_image_copy(),
+            TexelCopyBufferInfo {
+                buffer: &buffer,
+                layout: TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(padded as u32),
+                    rows_per_image: None,
+                },
+            },
+            size,
+        );
+        queue.submit([encoder.finish()]);
+        let slice = buffer.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        if device.poll(PollType::wait_indefinitely()).is_err() {
+            continue;
+        }
+        if !matches!(rx.recv(), Ok(Ok(()))) {
+            continue;
+        }
+        let data = {
+            let mapped = slice.get_mapped_range();
+            mapped
+                .chunks(padded)
+                .take(size.height as usize)
+                .flat_map(|r| &r[..row])
+                .copied()
+                .collect()
+        };
+        buffer.unmap();
+        c.sink.put(CapturedFrame {
+            index: count.0,
+            avatar_draws: stats.as_ref().map_or(0, |s| s.draws),
+            width: size.width,
+            height: size.height,
+            format,
+            data,
+        });
+    }
+    count.0 += 1;
+}

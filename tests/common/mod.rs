@@ -1,0 +1,149 @@
+//! Headless test harness: a Bevy app on lavapipe (or any adapter) that renders
+//! into `Rgba32Float` image targets and reads them back.
+
+#![allow(dead_code)]
+
+use bevy::app::PluginsState;
+use bevy::camera::{Hdr, RenderTarget};
+use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
+use bevy::log::LogPlugin;
+use bevy::prelude::*;
+use bevy::render::RenderPlugin;
+use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
+use bevy::render::render_resource::{TextureFormat, TextureUsages};
+use bevy::render::view::Msaa;
+use bevy::window::ExitCondition;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+use travatar::TravatarPlugin;
+use travatar::coords::opencv_camera;
+use travatar::core::rig::Camera as RigCamera;
+use travatar::headless::{CaptureImage, CaptureSink, CapturedFrame, HeadlessCapturePlugin};
+
+/// Render tests share the CPU's cores (lavapipe): one at a time.
+pub static SERIAL: Mutex<()> = Mutex::new(());
+
+/// A headless app with the plugin; pipelines compile synchronously.
+pub fn app() -> App {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let dir = std::env::temp_dir().join("travatar-xdg");
+        let _ = std::fs::create_dir_all(&dir);
+        // SAFETY: set before any thread of the app starts.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+    }
+    let mut app = App::new();
+    let mut plugins = DefaultPlugins.build().disable::<PipelinedRenderingPlugin>();
+    // Bevy's logger is global: on only when asked for (one test at a time).
+    if std::env::var_os("TRAVATAR_TEST_LOG").is_none() {
+        plugins = plugins.disable::<LogPlugin>();
+    }
+    app.add_plugins(
+        plugins
+            .set(WindowPlugin {
+                primary_window: None,
+                exit_condition: ExitCondition::DontExit,
+                ..default()
+            })
+            .set(RenderPlugin {
+                synchronous_pipeline_compilation: true,
+                ..default()
+            }),
+    )
+    .add_plugins((TravatarPlugin, HeadlessCapturePlugin));
+    app
+}
+
+/// A linear float render target that can be read back.
+pub fn target(app: &mut App, width: u32, height: u32) -> Handle<Image> {
+    let mut img = Image::new_target_texture(width, height, TextureFormat::Rgba32Float, None);
+    img.texture_descriptor.usage |= TextureUsages::COPY_SRC;
+    app.world_mut().resource_mut::<Assets<Image>>().add(img)
+}
+
+/// A camera seeing what `rig` sees, into `image`, cleared to `bg` (linear),
+/// with no tonemapping, dithering or MSAA, so pixels are linear radiance.
+pub fn spawn_camera(
+    app: &mut App,
+    rig: &RigCamera,
+    image: Handle<Image>,
+    bg: [f32; 3],
+    order: isize,
+) -> CaptureSink {
+    let (transform, projection) = opencv_camera(rig);
+    let sink = CaptureSink::default();
+    app.world_mut().spawn((
+        Camera3d::default(),
+        Camera {
+            clear_color: ClearColorConfig::Custom(Color::linear_rgb(bg[0], bg[1], bg[2])),
+            order,
+            ..default()
+        },
+        RenderTarget::Image(image.clone().into()),
+        Hdr,
+        Tonemapping::None,
+        DebandDither::Disabled,
+        Msaa::Off,
+        transform,
+        projection,
+        CaptureImage {
+            image,
+            sink: sink.clone(),
+        },
+    ));
+    sink
+}
+
+/// Finishes the app's plugins (as `App::run` would) before updating by hand.
+pub fn start(app: &mut App) {
+    while app.plugins_state() == PluginsState::Adding {
+        bevy::tasks::tick_global_task_pools_on_main_thread();
+    }
+    app.finish();
+    app.cleanup();
+}
+
+/// Updates until every sink has a frame for which `ready` holds; panics
+/// after `timeout` (a guard against hangs, not a frame count).
+pub fn frames_when(
+    app: &mut App,
+    sinks: &[CaptureSink],
+    timeout: Duration,
+    ready: impl Fn(&CapturedFrame) -> bool,
+) -> Vec<CapturedFrame> {
+    let t0 = Instant::now();
+    let mut got: Vec<Option<CapturedFrame>> = vec![None; sinks.len()];
+    loop {
+        app.update();
+        for (g, s) in got.iter_mut().zip(sinks) {
+            if let Some(f) = s.take() {
+                if std::env::var_os("TRAVATAR_TEST_LOG").is_some() {
+                    eprintln!("frame {}: {} avatar draws", f.index, f.avatar_draws);
+                }
+                if ready(&f) {
+                    *g = Some(f);
+                }
+            }
+        }
+        if got.iter().all(Option::is_some) {
+            return got.into_iter().map(Option::unwrap).collect();
+        }
+        assert!(
+            t0.elapsed() < timeout,
+            "no ready frame after {:?} ({} updates)",
+            timeout,
+            app.world().resource::<bevy::diagnostic::FrameCount>().0
+        );
+    }
+}
+
+/// Mean and max absolute difference over RGB of two 3-per-pixel images.
+pub fn diff(a: &[f32], b: &[f32]) -> (f32, f32) {
+    assert_eq!(a.len(), b.len());
+    let (mut sum, mut max) = (0.0f64, 0.0f32);
+    for (x, y) in a.iter().zip(b) {
+        let d = (x - y).abs();
+        sum += d as f64;
+        max = max.max(d);
+    }
+    ((sum / a.len() as f64) as f32, max)
+}

@@ -1,0 +1,306 @@
+//! The WGSL marcher against the CPU reference marcher, occlusion against
+//! meshes both ways, and several avatars and cameras in one app. Headless:
+//! images are rendered into `Rgba32Float` targets and read back.
+
+mod common;
+
+use bevy::prelude::*;
+use common::*;
+use std::time::Duration;
+use travatar::AvatarPrimitives;
+use travatar::coords::mm_to_bevy;
+use bevy::math::DVec3;
+use travatar::core::primitives::{Primitive, aabb_of, rodrigues};
+use travatar::core::raymarch::{
+    self, Background, HeadPose, Rendered, look_at, voxels_len,
+};
+use travatar::core::rig::Camera as RigCamera;
+use travatar::core::scene::{Scene, demo_camera, demo_head};
+
+const TIMEOUT: Duration = Duration::from_secs(120);
+const MEAN_TOL: f32 = 1.0 / 255.0;
+const MAX_TOL: f32 = 8.0 / 255.0;
+
+fn reference(scene: &Scene, cam: &RigCamera, bg: &Background) -> Rendered {
+    raymarch::render(
+        cam,
+        &scene.head_pose,
+        &scene.volume(),
+        bg,
+        &scene.options(),
+    )
+    .unwrap()
+}
+
+fn spawn_avatar(app: &mut App, scene: &Scene) -> Entity {
+    let (prims, transform) = AvatarPrimitives::from_scene(scene).unwrap();
+    app.world_mut().spawn((prims, transform)).id()
+}
+
+/// Renders `scene` through `cam` on the GPU over a constant background.
+fn gpu_render(scene: &Scene, cam: &RigCamera, bg: [f32; 3]) -> Vec<f32> {
+    let mut app = app();
+    let image = target(&mut app, cam.width, cam.height);
+    let sink = spawn_camera(&mut app, cam, image, bg, 0);
+    spawn_avatar(&mut app, scene);
+    start(&mut app);
+    let f = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
+    f.to_linear_rgb().unwrap()
+}
+
+/// A tiny deterministic generator (xorshift64*), uniform in [0, 1).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32) / (1u64 << 24) as f32
+    }
+    fn range(&mut self, a: f32, b: f32) -> f32 {
+        a + (b - a) * self.next()
+    }
+}
+
+/// Randomly rotated boxes overlapping around the origin, random voxels.
+fn random_boxes(seed: u64, n: usize, m: usize, sigma: f32) -> Scene {
+    let mut r = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let primitives: Vec<Primitive> = (0..n)
+        .map(|_| Primitive {
+            position: Vec3::new(r.range(-0.25, 0.25), r.range(-0.25, 0.25), r.range(-0.25, 0.25)),
+            rotation: rodrigues(Vec3::new(r.range(-2.0, 2.0), r.range(-2.0, 2.0), r.range(-2.0, 2.0))),
+            scale: Vec3::new(r.range(2.0, 4.0), r.range(2.0, 4.0), r.range(2.0, 4.0)),
+        })
+        .collect();
+    let voxels = (0..voxels_len(n, m))
+        .map(|i| {
+            if i % 4 == 3 {
+                sigma * r.range(0.2, 1.0)
+            } else {
+                r.range(0.0, 1.0)
+            }
+        })
+        .collect();
+    Scene {
+        volradius: 256.0,
+        m,
+        head_pose: HeadPose {
+            rotation: Mat3::from_rotation_y(-0.5) * Mat3::from_rotation_x(0.2),
+            translation: Vec3::new(-20.0, 15.0, 10.0),
+        },
+        background: Some([0.2, 0.3, 0.4]),
+        primitives,
+        voxels,
+    }
+}
+
+fn compare(name: &str, scene: &Scene, cam: &RigCamera) {
+    let bg = scene.background.unwrap();
+    let want = reference(scene, cam, &Background::Color(bg));
+    let got = gpu_render(scene, cam, bg);
+    let (mean, max) = diff(&got, &want.image);
+    let covered = want.alpha.iter().filter(|a| **a > 0.0).count();
+    eprintln!(
+        "{name}: {}x{}, {covered} pixels with alpha > 0, mean |diff| = {mean:.2e} ({:.3}/255), max = {max:.2e} ({:.2}/255)",
+        cam.width,
+        cam.height,
+        mean * 255.0,
+        max * 255.0
+    );
+    assert!(covered > (cam.width * cam.height / 8) as usize, "{name}: the avatar covers too little");
+    assert!(mean < MEAN_TOL && max < MAX_TOL, "{name}: mean {mean}, max {max}");
+}
+
+#[test]
+fn wgsl_marcher_matches_the_reference_on_the_demo_head() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for seed in [1u64, 7] {
+        let mut scene = demo_head(16, 4, seed).unwrap();
+        scene.head_pose = HeadPose {
+            rotation: Mat3::from_rotation_y(0.3 * seed as f32) * Mat3::from_rotation_x(0.1),
+            translation: Vec3::new(5.0, -10.0, 20.0),
+        };
+        compare(&format!("demo_head(16, 4, {seed})"), &scene, &demo_camera(96, 80));
+    }
+}
+
+#[test]
+fn wgsl_marcher_matches_the_reference_on_random_overlapping_boxes() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for (seed, sigma) in [(3u64, 2.0f32), (11, 12.0)] {
+        let scene = random_boxes(seed, 12, 3, sigma);
+        let mut cam = look_at(
+            "boxes",
+            80,
+            72,
+            150.0,
+            DVec3::new(250.0, 120.0, 600.0),
+            DVec3::ZERO,
+            DVec3::Y,
+        );
+        cam.k[0][2] = 41.3; // principal point off centre
+        cam.k[1][2] = 33.8;
+        compare(&format!("random boxes seed {seed} sigma {sigma}"), &scene, &cam);
+    }
+}
+
+/// An unlit box mesh (Bevy metres) given its centre and side in millimetres.
+fn spawn_box(app: &mut App, centre_mm: Vec3, side_mm: Vec3, color: [f32; 3]) -> Entity {
+    let mesh = app
+        .world_mut()
+        .resource_mut::<Assets<Mesh>>()
+        .add(Cuboid::from_size(mm_to_bevy(side_mm)));
+    let mat = app
+        .world_mut()
+        .resource_mut::<Assets<StandardMaterial>>()
+        .add(StandardMaterial {
+            base_color: Color::linear_rgb(color[0], color[1], color[2]),
+            unlit: true,
+            ..default()
+        });
+    app.world_mut()
+        .spawn((
+            Mesh3d(mesh),
+            MeshMaterial3d(mat),
+            Transform::from_translation(mm_to_bevy(centre_mm)),
+        ))
+        .id()
+}
+
+/// Renders the box alone (avatar hidden), then with the avatar; returns
+/// (box only, both), linear RGB.
+fn render_with_box(scene: &Scene, cam: &RigCamera, bg: [f32; 3], box_c: Vec3, box_s: Vec3) -> (Vec<f32>, Vec<f32>) {
+    let mut app = app();
+    let image = target(&mut app, cam.width, cam.height);
+    let sink = spawn_camera(&mut app, cam, image, bg, 0);
+    let avatar = spawn_avatar(&mut app, scene);
+    app.world_mut().entity_mut(avatar).insert(Visibility::Hidden);
+    spawn_box(&mut app, box_c, box_s, [0.2, 0.6, 0.3]);
+    start(&mut app);
+    // The box is drawn once the centre pixel differs from the clear colour.
+    let centre = {
+        let p = cam.project(box_c.as_dvec3()).unwrap();
+        (p.y.round() as usize * cam.width as usize + p.x.round() as usize) * 4
+    };
+    let only = frames_when(&mut app, std::slice::from_ref(&sink), TIMEOUT, |f| {
+        let px = f.to_linear_rgba().unwrap();
+        f.avatar_draws == 0 && (px[centre] - bg[0]).abs() > 0.05
+    })
+    .remove(0);
+    app.world_mut().entity_mut(avatar).insert(Visibility::Visible);
+    let both = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
+    (only.to_linear_rgb().unwrap(), both.to_linear_rgb().unwrap())
+}
+
+#[test]
+fn a_box_in_front_hides_the_avatar() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = demo_head(16, 4, 2).unwrap();
+    let cam = demo_camera(96, 96);
+    let bg = [0.1, 0.1, 0.1];
+    // Between the camera (z = 1000 mm) and the face (z ~ 100 mm).
+    let (only, both) = render_with_box(&scene, &cam, bg, Vec3::new(20.0, 30.0, 400.0), Vec3::splat(40.0));
+    let want = reference(&scene, &cam, &Background::Color(bg));
+    let (mut hidden, mut shown) = (0, 0);
+    let mut expect = want.image.clone();
+    for i in 0..want.alpha.len() {
+        let is_box = (only[3 * i] - bg[0]).abs() > 1e-3;
+        if is_box {
+            // The avatar behind the box contributes nothing.
+            expect[3 * i..3 * i + 3].copy_from_slice(&only[3 * i..3 * i + 3]);
+            if want.alpha[i] > 0.5 {
+                hidden += 1;
+            }
+        } else if want.alpha[i] > 0.5 {
+            shown += 1;
+        }
+    }
+    let (mean, max) = diff(&both, &expect);
+    eprintln!("box in front: {hidden} avatar pixels hidden, {shown} shown; mean {mean:.2e}, max {max:.2e}");
+    assert!(hidden > 50 && shown > 500, "{hidden} hidden, {shown} shown");
+    assert!(mean < MEAN_TOL && max < MAX_TOL, "mean {mean}, max {max}");
+}
+
+#[test]
+fn the_avatar_in_front_hides_a_box() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = demo_head(16, 4, 5).unwrap();
+    let cam = demo_camera(96, 96);
+    let bg = [0.1, 0.1, 0.1];
+    // A large box behind the head (the head spans z ~ -100..100 mm).
+    let (only, both) = render_with_box(&scene, &cam, bg, Vec3::new(0.0, 0.0, -250.0), Vec3::new(300.0, 300.0, 50.0));
+    let want = reference(&scene, &cam, &Background::Image(&only));
+    let (mut hidden, mut seen) = (0, 0);
+    for i in 0..want.alpha.len() {
+        let is_box = (only[3 * i] - bg[0]).abs() > 1e-3;
+        if is_box && want.alpha[i] == 1.0 {
+            hidden += 1;
+            // Box pixels fully behind the head show the head's colour only.
+            for c in 0..3 {
+                assert!((both[3 * i + c] - want.rgb[3 * i + c]).abs() < MAX_TOL);
+            }
+        } else if is_box && want.alpha[i] == 0.0 {
+            seen += 1;
+        }
+    }
+    let (mean, max) = diff(&both, &want.image);
+    eprintln!("avatar in front: {hidden} box pixels hidden, {seen} seen; mean {mean:.2e}, max {max:.2e}");
+    assert!(hidden > 500 && seen > 500, "{hidden} hidden, {seen} seen");
+    assert!(mean < MEAN_TOL && max < MAX_TOL, "mean {mean}, max {max}");
+}
+
+#[test]
+fn two_avatars_and_two_cameras_render_in_one_app() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut a = demo_head(16, 4, 3).unwrap();
+    a.head_pose = HeadPose {
+        rotation: Mat3::from_rotation_y(0.5),
+        translation: Vec3::new(-130.0, 0.0, 0.0),
+    };
+    let mut b = random_boxes(4, 12, 3, 6.0);
+    b.head_pose = HeadPose {
+        rotation: Mat3::from_rotation_y(-0.4),
+        translation: Vec3::new(140.0, 20.0, -120.0),
+    };
+    let cams = [
+        look_at("front", 96, 64, 110.0, DVec3::new(0.0, 0.0, 1000.0), DVec3::ZERO, DVec3::Y),
+        look_at("side", 80, 80, 120.0, DVec3::new(700.0, 250.0, 700.0), DVec3::new(0.0, 0.0, -50.0), DVec3::Y),
+    ];
+    let bg = [[0.1, 0.1, 0.1], [0.3, 0.2, 0.1]];
+    let mut app = app();
+    let sinks: Vec<_> = cams
+        .iter()
+        .zip(bg)
+        .enumerate()
+        .map(|(k, (c, bg))| {
+            let image = target(&mut app, c.width, c.height);
+            spawn_camera(&mut app, c, image, bg, k as isize)
+        })
+        .collect();
+    spawn_avatar(&mut app, &a);
+    spawn_avatar(&mut app, &b);
+    start(&mut app);
+    let frames = frames_when(&mut app, &sinks, TIMEOUT, |f| f.avatar_draws == 4);
+    for ((cam, f), bg) in cams.iter().zip(&frames).zip(bg) {
+        // The plugin draws far to near (distance to each avatar's centre).
+        let dist = |s: &Scene| {
+            let c = aabb_of(&s.primitives).center() * s.volradius;
+            let w = s.head_pose.rotation * c + s.head_pose.translation;
+            (w.as_dvec3() - cam.centre()).length()
+        };
+        let (near, far) = if dist(&a) < dist(&b) { (&a, &b) } else { (&b, &a) };
+        let far_img = reference(far, cam, &Background::Color(bg));
+        let want = reference(near, cam, &Background::Image(&far_img.image));
+        let got = f.to_linear_rgb().unwrap();
+        let (mean, max) = diff(&got, &want.image);
+        let covered = |r: &Rendered| r.alpha.iter().filter(|a| **a > 0.5).count();
+        eprintln!(
+            "camera {}: near covers {}, far covers {} pixels; mean {mean:.2e}, max {max:.2e}",
+            cam.name,
+            covered(&want),
+            covered(&far_img)
+        );
+        assert!(covered(&want) > 100 && covered(&far_img) > 100);
+        assert!(mean < MEAN_TOL && max < MAX_TOL, "camera {}: mean {mean}, max {max}", cam.name);
+    }
+}
