@@ -177,14 +177,15 @@ fn render_with_box(scene: &Scene, cam: &RigCamera, bg: [f32; 3], box_c: Vec3, bo
     app.world_mut().entity_mut(avatar).insert(Visibility::Hidden);
     spawn_box(&mut app, box_c, box_s, [0.2, 0.6, 0.3]);
     start(&mut app);
-    // The box is drawn once the centre pixel differs from the clear colour.
+    // The box is drawn once the corner shows the clear colour and the box's
+    // centre pixel is green.
     let centre = {
         let p = cam.project(box_c.as_dvec3()).unwrap();
         (p.y.round() as usize * cam.width as usize + p.x.round() as usize) * 4
     };
     let only = frames_when(&mut app, std::slice::from_ref(&sink), TIMEOUT, |f| {
         let px = f.to_linear_rgba().unwrap();
-        f.avatar_draws == 0 && (px[centre] - bg[0]).abs() > 0.05
+        f.avatar_draws == 0 && (px[0] - bg[0]).abs() < 1e-3 && px[centre + 1] > 0.3
     })
     .remove(0);
     app.world_mut().entity_mut(avatar).insert(Visibility::Visible);
