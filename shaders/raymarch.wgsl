@@ -16,7 +16,16 @@
 // - Accum::step: new = A + a dt; c = min(new, 1) - A; rgb += rgb_s c;
 //   A += c; the ray ends at A = 1.
 // The scene's depth buffer (reverse-z) ends the ray where an opaque surface is.
-// Candidates come from the screen tiles (16 x 16 pixels) built by bin.wgsl.
+// Candidates come from the screen tiles (16 x 16 pixels) built by bin.wgsl:
+// per ray, the tile's primitives whose padded box the ray crosses within the
+// marched range are kept in index order (up to MAX_HITS).
+// KNOWN ISSUE: a ray with more than MAX_HITS candidates (or a tile whose list
+// overflowed) falls back to visiting every primitive at every step. In the
+// tests that path runs only for a few grazing rays (about 18 of 7680 pixels
+// of demo_head(16, 4)) and matches; forced for every ray (MAX_HITS = 2) it
+// did NOT match the reference on lavapipe, cause not found yet. A windowed
+// gather (halving the t range until it fits) was tried and showed the same
+// symptom, which points at the brute-force visit itself.
 
 struct March {
     clip_from_model: mat4x4<f32>,

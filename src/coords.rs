@@ -123,7 +123,9 @@ impl OpenCvProjection {
         }
     }
 
-    fn matrix(&self, fx: f32, fy: f32, s: f32, cx: f32, cy: f32, w: f32, h: f32) -> Mat4 {
+    fn matrix(&self) -> Mat4 {
+        let (fx, fy, s, cx, cy) = (self.fx, self.fy, self.skew, self.cx, self.cy);
+        let (w, h) = (self.width, self.height);
         // Bevy view (x right, y up, -z forward) = OpenCV (x, -y, -z); with
         // clip_w = -z: ndc_x = (2 (u + 0.5) / w - 1), ndc_y = 1 - 2 (v + 0.5) / h.
         Mat4::from_cols(
@@ -142,32 +144,24 @@ impl OpenCvProjection {
 
 impl CameraProjection for OpenCvProjection {
     fn get_clip_from_view(&self) -> Mat4 {
-        self.matrix(
-            self.fx,
-            self.fy,
-            self.skew,
-            self.cx,
-            self.cy,
-            self.width,
-            self.height,
-        )
+        self.matrix()
     }
 
     fn get_clip_from_view_for_sub(&self, sub: &SubCameraView) -> Mat4 {
         // Rescale K to the full size, then crop: shift the principal point.
         let (fw, fh) = (sub.full_size.x as f32, sub.full_size.y as f32);
         let (sx, sy) = (fw / self.width, fh / self.height);
-        let cx = (self.cx + 0.5) * sx - 0.5 - sub.offset.x;
-        let cy = (self.cy + 0.5) * sy - 0.5 - sub.offset.y;
-        self.matrix(
-            self.fx * sx,
-            self.fy * sy,
-            self.skew * sx,
-            cx,
-            cy,
-            sub.size.x as f32,
-            sub.size.y as f32,
-        )
+        OpenCvProjection {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            skew: self.skew * sx,
+            cx: (self.cx + 0.5) * sx - 0.5 - sub.offset.x,
+            cy: (self.cy + 0.5) * sy - 0.5 - sub.offset.y,
+            width: sub.size.x as f32,
+            height: sub.size.y as f32,
+            ..*self
+        }
+        .matrix()
     }
 
     fn update(&mut self, _width: f32, _height: f32) {
@@ -282,6 +276,22 @@ mod tests {
         let x = Vec3::new(0.3, -0.5, 0.7);
         let core = pose.rotation * (256.0 * x) + pose.translation;
         assert!((a.transform_point3(x) - mm_to_bevy(core)).length() < 1e-6);
+    }
+
+    #[test]
+    fn a_full_sub_view_is_the_whole_projection() {
+        let p = OpenCvProjection::from_rig(&cam());
+        let sub = SubCameraView {
+            full_size: bevy::math::UVec2::new(128, 96),
+            offset: bevy::math::Vec2::ZERO,
+            size: bevy::math::UVec2::new(128, 96),
+        };
+        let a = p.get_clip_from_view_for_sub(&sub);
+        assert!(
+            a.abs_diff_eq(p.get_clip_from_view(), 1e-6),
+            "{a} vs {}",
+            p.get_clip_from_view()
+        );
     }
 
     #[test]

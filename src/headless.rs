@@ -41,7 +41,9 @@ impl CapturedFrame {
     pub fn to_linear_rgba(&self) -> Option<Vec<f32>> {
         match self.format {
             TextureFormat::Rgba32Float => Some(bytemuck::pod_collect_to_vec(&self.data)),
-            TextureFormat::Rgba8Unorm => Some(self.data.iter().map(|&b| b as f32 / 255.0).collect()),
+            TextureFormat::Rgba8Unorm => {
+                Some(self.data.iter().map(|&b| b as f32 / 255.0).collect())
+            }
             TextureFormat::Rgba8UnormSrgb => Some(
                 self.data
                     .iter()

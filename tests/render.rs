@@ -4,16 +4,14 @@
 
 mod common;
 
+use bevy::math::DVec3;
 use bevy::prelude::*;
 use common::*;
 use std::time::Duration;
 use travatar::AvatarPrimitives;
 use travatar::coords::mm_to_bevy;
-use bevy::math::DVec3;
 use travatar::core::primitives::{Primitive, aabb_of, rodrigues};
-use travatar::core::raymarch::{
-    self, Background, HeadPose, Rendered, look_at, voxels_len,
-};
+use travatar::core::raymarch::{self, Background, HeadPose, Rendered, look_at, voxels_len};
 use travatar::core::rig::Camera as RigCamera;
 use travatar::core::scene::{Scene, demo_camera, demo_head};
 
@@ -22,14 +20,7 @@ const MEAN_TOL: f32 = 1.0 / 255.0;
 const MAX_TOL: f32 = 8.0 / 255.0;
 
 fn reference(scene: &Scene, cam: &RigCamera, bg: &Background) -> Rendered {
-    raymarch::render(
-        cam,
-        &scene.head_pose,
-        &scene.volume(),
-        bg,
-        &scene.options(),
-    )
-    .unwrap()
+    raymarch::render(cam, &scene.head_pose, &scene.volume(), bg, &scene.options()).unwrap()
 }
 
 fn spawn_avatar(app: &mut App, scene: &Scene) -> Entity {
@@ -67,8 +58,16 @@ fn random_boxes(seed: u64, n: usize, m: usize, sigma: f32) -> Scene {
     let mut r = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
     let primitives: Vec<Primitive> = (0..n)
         .map(|_| Primitive {
-            position: Vec3::new(r.range(-0.25, 0.25), r.range(-0.25, 0.25), r.range(-0.25, 0.25)),
-            rotation: rodrigues(Vec3::new(r.range(-2.0, 2.0), r.range(-2.0, 2.0), r.range(-2.0, 2.0))),
+            position: Vec3::new(
+                r.range(-0.25, 0.25),
+                r.range(-0.25, 0.25),
+                r.range(-0.25, 0.25),
+            ),
+            rotation: rodrigues(Vec3::new(
+                r.range(-2.0, 2.0),
+                r.range(-2.0, 2.0),
+                r.range(-2.0, 2.0),
+            )),
             scale: Vec3::new(r.range(2.0, 4.0), r.range(2.0, 4.0), r.range(2.0, 4.0)),
         })
         .collect();
@@ -107,8 +106,14 @@ fn compare(name: &str, scene: &Scene, cam: &RigCamera) {
         mean * 255.0,
         max * 255.0
     );
-    assert!(covered > (cam.width * cam.height / 8) as usize, "{name}: the avatar covers too little");
-    assert!(mean < MEAN_TOL && max < MAX_TOL, "{name}: mean {mean}, max {max}");
+    assert!(
+        covered > (cam.width * cam.height / 8) as usize,
+        "{name}: the avatar covers too little"
+    );
+    assert!(
+        mean < MEAN_TOL && max < MAX_TOL,
+        "{name}: mean {mean}, max {max}"
+    );
 }
 
 #[test]
@@ -120,7 +125,11 @@ fn wgsl_marcher_matches_the_reference_on_the_demo_head() {
             rotation: Mat3::from_rotation_y(0.3 * seed as f32) * Mat3::from_rotation_x(0.1),
             translation: Vec3::new(5.0, -10.0, 20.0),
         };
-        compare(&format!("demo_head(16, 4, {seed})"), &scene, &demo_camera(96, 80));
+        compare(
+            &format!("demo_head(16, 4, {seed})"),
+            &scene,
+            &demo_camera(96, 80),
+        );
     }
 }
 
@@ -140,7 +149,11 @@ fn wgsl_marcher_matches_the_reference_on_random_overlapping_boxes() {
         );
         cam.k[0][2] = 41.3; // principal point off centre
         cam.k[1][2] = 33.8;
-        compare(&format!("random boxes seed {seed} sigma {sigma}"), &scene, &cam);
+        compare(
+            &format!("random boxes seed {seed} sigma {sigma}"),
+            &scene,
+            &cam,
+        );
     }
 }
 
@@ -169,12 +182,20 @@ fn spawn_box(app: &mut App, centre_mm: Vec3, side_mm: Vec3, color: [f32; 3]) -> 
 
 /// Renders the box alone (avatar hidden), then with the avatar; returns
 /// (box only, both), linear RGB.
-fn render_with_box(scene: &Scene, cam: &RigCamera, bg: [f32; 3], box_c: Vec3, box_s: Vec3) -> (Vec<f32>, Vec<f32>) {
+fn render_with_box(
+    scene: &Scene,
+    cam: &RigCamera,
+    bg: [f32; 3],
+    box_c: Vec3,
+    box_s: Vec3,
+) -> (Vec<f32>, Vec<f32>) {
     let mut app = app();
     let image = target(&mut app, cam.width, cam.height);
     let sink = spawn_camera(&mut app, cam, image, bg, 0);
     let avatar = spawn_avatar(&mut app, scene);
-    app.world_mut().entity_mut(avatar).insert(Visibility::Hidden);
+    app.world_mut()
+        .entity_mut(avatar)
+        .insert(Visibility::Hidden);
     spawn_box(&mut app, box_c, box_s, [0.2, 0.6, 0.3]);
     start(&mut app);
     // The box is drawn once the corner shows the clear colour and the box's
@@ -188,7 +209,9 @@ fn render_with_box(scene: &Scene, cam: &RigCamera, bg: [f32; 3], box_c: Vec3, bo
         f.avatar_draws == 0 && (px[0] - bg[0]).abs() < 1e-3 && px[centre + 1] > 0.3
     })
     .remove(0);
-    app.world_mut().entity_mut(avatar).insert(Visibility::Visible);
+    app.world_mut()
+        .entity_mut(avatar)
+        .insert(Visibility::Visible);
     let both = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
     (only.to_linear_rgb().unwrap(), both.to_linear_rgb().unwrap())
 }
@@ -200,7 +223,13 @@ fn a_box_in_front_hides_the_avatar() {
     let cam = demo_camera(96, 96);
     let bg = [0.1, 0.1, 0.1];
     // Between the camera (z = 1000 mm) and the face (z ~ 100 mm).
-    let (only, both) = render_with_box(&scene, &cam, bg, Vec3::new(20.0, 30.0, 400.0), Vec3::splat(40.0));
+    let (only, both) = render_with_box(
+        &scene,
+        &cam,
+        bg,
+        Vec3::new(20.0, 30.0, 400.0),
+        Vec3::splat(40.0),
+    );
     let want = reference(&scene, &cam, &Background::Color(bg));
     let (mut hidden, mut shown) = (0, 0);
     let mut expect = want.image.clone();
@@ -217,7 +246,9 @@ fn a_box_in_front_hides_the_avatar() {
         }
     }
     let (mean, max) = diff(&both, &expect);
-    eprintln!("box in front: {hidden} avatar pixels hidden, {shown} shown; mean {mean:.2e}, max {max:.2e}");
+    eprintln!(
+        "box in front: {hidden} avatar pixels hidden, {shown} shown; mean {mean:.2e}, max {max:.2e}"
+    );
     assert!(hidden > 50 && shown > 500, "{hidden} hidden, {shown} shown");
     assert!(mean < MEAN_TOL && max < MAX_TOL, "mean {mean}, max {max}");
 }
@@ -229,7 +260,13 @@ fn the_avatar_in_front_hides_a_box() {
     let cam = demo_camera(96, 96);
     let bg = [0.1, 0.1, 0.1];
     // A large box behind the head (the head spans z ~ -100..100 mm).
-    let (only, both) = render_with_box(&scene, &cam, bg, Vec3::new(0.0, 0.0, -250.0), Vec3::new(300.0, 300.0, 50.0));
+    let (only, both) = render_with_box(
+        &scene,
+        &cam,
+        bg,
+        Vec3::new(0.0, 0.0, -250.0),
+        Vec3::new(300.0, 300.0, 50.0),
+    );
     let want = reference(&scene, &cam, &Background::Image(&only));
     let (mut hidden, mut seen) = (0, 0);
     for i in 0..want.alpha.len() {
@@ -245,7 +282,9 @@ fn the_avatar_in_front_hides_a_box() {
         }
     }
     let (mean, max) = diff(&both, &want.image);
-    eprintln!("avatar in front: {hidden} box pixels hidden, {seen} seen; mean {mean:.2e}, max {max:.2e}");
+    eprintln!(
+        "avatar in front: {hidden} box pixels hidden, {seen} seen; mean {mean:.2e}, max {max:.2e}"
+    );
     assert!(hidden > 500 && seen > 500, "{hidden} hidden, {seen} seen");
     assert!(mean < MEAN_TOL && max < MAX_TOL, "mean {mean}, max {max}");
 }
@@ -264,8 +303,24 @@ fn two_avatars_and_two_cameras_render_in_one_app() {
         translation: Vec3::new(140.0, 20.0, -120.0),
     };
     let cams = [
-        look_at("front", 96, 64, 110.0, DVec3::new(0.0, 0.0, 1000.0), DVec3::ZERO, DVec3::Y),
-        look_at("side", 80, 80, 120.0, DVec3::new(700.0, 250.0, 700.0), DVec3::new(0.0, 0.0, -50.0), DVec3::Y),
+        look_at(
+            "front",
+            96,
+            64,
+            110.0,
+            DVec3::new(0.0, 0.0, 1000.0),
+            DVec3::ZERO,
+            DVec3::Y,
+        ),
+        look_at(
+            "side",
+            80,
+            80,
+            120.0,
+            DVec3::new(700.0, 250.0, 700.0),
+            DVec3::new(0.0, 0.0, -50.0),
+            DVec3::Y,
+        ),
     ];
     let bg = [[0.1, 0.1, 0.1], [0.3, 0.2, 0.1]];
     let mut app = app();
@@ -289,7 +344,11 @@ fn two_avatars_and_two_cameras_render_in_one_app() {
             let w = s.head_pose.rotation * c + s.head_pose.translation;
             (w.as_dvec3() - cam.centre()).length()
         };
-        let (near, far) = if dist(&a) < dist(&b) { (&a, &b) } else { (&b, &a) };
+        let (near, far) = if dist(&a) < dist(&b) {
+            (&a, &b)
+        } else {
+            (&b, &a)
+        };
         let far_img = reference(far, cam, &Background::Color(bg));
         let want = reference(near, cam, &Background::Image(&far_img.image));
         let got = f.to_linear_rgb().unwrap();
@@ -302,6 +361,10 @@ fn two_avatars_and_two_cameras_render_in_one_app() {
             covered(&far_img)
         );
         assert!(covered(&want) > 100 && covered(&far_img) > 100);
-        assert!(mean < MEAN_TOL && max < MAX_TOL, "camera {}: mean {mean}, max {max}", cam.name);
+        assert!(
+            mean < MEAN_TOL && max < MAX_TOL,
+            "camera {}: mean {mean}, max {max}",
+            cam.name
+        );
     }
 }

@@ -268,7 +268,11 @@ pub fn upload_avatars(
     let live: HashSet<Entity> = extracted.0.iter().map(|a| a.entity).collect();
     gpu.0.retain(|e, _| live.contains(e));
     for a in &extracted.0 {
-        if gpu.0.get(&a.entity).is_some_and(|g| Arc::ptr_eq(&g.frame, &a.frame)) {
+        if gpu
+            .0
+            .get(&a.entity)
+            .is_some_and(|g| Arc::ptr_eq(&g.frame, &a.frame))
+        {
             continue;
         }
         let f = &a.frame;
