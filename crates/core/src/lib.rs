@@ -7,8 +7,10 @@
 //! origin.
 
 pub mod config;
+pub mod dataset;
 pub mod envmap;
 pub mod error;
+pub mod imageio;
 pub mod io;
 pub mod mesh;
 pub mod metrics;
