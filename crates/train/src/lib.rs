@@ -2,5 +2,8 @@
 //! (flex backend on CPU; `wgpu` / `cuda` features for GPUs).
 //!
 //! - [`model`]: the networks and the combined [`model::AvatarModel`].
+//! - [`render`]: differentiable rendering: primitive composition, the
+//!   ray-march op, image formation, ray sampling, [`render::render_batch`].
 
 pub mod model;
+pub mod render;
