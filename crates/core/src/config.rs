@@ -344,9 +344,7 @@ impl AvatarConfig {
             ("kld", w.kld),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(format!(
-                    "loss weight {name} = {v}: must be finite and >= 0"
-                ));
+                return bad(format!("loss weight {name} = {v}: must be finite and >= 0"));
             }
         }
         Ok(())
@@ -389,7 +387,11 @@ mod tests {
 
     #[test]
     fn presets_are_valid() {
-        for c in [AvatarConfig::paper(), AvatarConfig::small(), AvatarConfig::tiny()] {
+        for c in [
+            AvatarConfig::paper(),
+            AvatarConfig::small(),
+            AvatarConfig::tiny(),
+        ] {
             c.validate().unwrap();
         }
         let p = AvatarConfig::paper();
@@ -400,7 +402,10 @@ mod tests {
         assert_eq!(p.lr, 1e-4);
         assert_eq!(AvatarConfig::small().prim_grid(), 32);
         assert_eq!(AvatarConfig::tiny().slab_size(), 16);
-        assert_eq!(AvatarConfig::preset("small").unwrap(), AvatarConfig::small());
+        assert_eq!(
+            AvatarConfig::preset("small").unwrap(),
+            AvatarConfig::small()
+        );
         assert!(
             AvatarConfig::preset("huge")
                 .unwrap_err()

@@ -36,9 +36,11 @@ fn rel_err(a: &[f32], b: &[f32]) -> f64 {
 fn inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
         views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
-        light: LightInput::Mono(
-            Tensor::random([b, cfg.n_lights], Distribution::Uniform(0.0, 1.0), device),
-        ),
+        light: LightInput::Mono(Tensor::random(
+            [b, cfg.n_lights],
+            Distribution::Uniform(0.0, 1.0),
+            device,
+        )),
         view_dir: randn([b, 3], device),
         eps: Some(randn([b, cfg.z_dim], device)),
     }
@@ -64,8 +66,8 @@ fn linearity_error(dec: &AppearanceDecoder, cfg: &AvatarConfig, device: &Device)
         l1.clone().mul_scalar(a) + l2.clone().mul_scalar(b),
         d.clone(),
     );
-    let rhs = dec.forward(z.clone(), l1, d.clone()).mul_scalar(a)
-        + dec.forward(z, l2, d).mul_scalar(b);
+    let rhs =
+        dec.forward(z.clone(), l1, d.clone()).mul_scalar(a) + dec.forward(z, l2, d).mul_scalar(b);
     rel_err(&values(lhs), &values(rhs))
 }
 
@@ -86,7 +88,11 @@ fn appearance_decoder_is_linear_in_light() {
         assert!(err < 1e-5, "relative error {err}");
         // Zero light gives exactly zero colour (no bias anywhere on the light path).
         let z = randn([1, cfg.z_dim], &device);
-        let zero = dec.forward(z, Tensor::zeros([1, cfg.n_lights], &device), randn([1, 3], &device));
+        let zero = dec.forward(
+            z,
+            Tensor::zeros([1, cfg.n_lights], &device),
+            randn([1, 3], &device),
+        );
         assert!(values(zero).iter().all(|v| *v == 0.0));
     }
 }
@@ -101,7 +107,10 @@ fn nl_variant_is_not_linear_in_light() {
     assert!(!dec.is_linear_in_light());
     let err = linearity_error(&dec, &cfg, &device);
     eprintln!("nl linearity: relative error {err:.2e}");
-    assert!(err > 1e-2, "the nl decoder looks linear: relative error {err}");
+    assert!(
+        err > 1e-2,
+        "the nl decoder looks linear: relative error {err}"
+    );
 }
 
 #[test]
@@ -113,11 +122,19 @@ fn colour_light_takes_channel_c_of_item_c() {
     let v = cfg.voxels_per_prim();
     let z = randn([2, cfg.z_dim], &device);
     let d = randn([2, 3], &device);
-    let l = Tensor::<3>::random([2, 3, cfg.n_lights], Distribution::Uniform(0.0, 1.0), &device);
+    let l = Tensor::<3>::random(
+        [2, 3, cfg.n_lights],
+        Distribution::Uniform(0.0, 1.0),
+        &device,
+    );
     let got = values(dec.forward_rgb_light(z.clone(), l.clone(), d.clone()));
     for b in 0..2 {
         for c in 0..3 {
-            let lc = l.clone().narrow(0, b, 1).narrow(1, c, 1).reshape([1, cfg.n_lights]);
+            let lc = l
+                .clone()
+                .narrow(0, b, 1)
+                .narrow(1, c, 1)
+                .reshape([1, cfg.n_lights]);
             let one = dec.forward(z.clone().narrow(0, b, 1), lc, d.clone().narrow(0, b, 1));
             let want = values(one.narrow(1, c * v, v));
             let per_item = 3 * v * cfg.n_prim;
@@ -127,11 +144,12 @@ fn colour_light_takes_channel_c_of_item_c() {
         }
     }
     // The helper on a hand-made tensor: item 3b + c has value 10 (3b + c) + channel block.
-    let data: Vec<f32> = (0..6 * 3)
-        .map(|i| (10 * (i / 3) + i % 3) as f32)
-        .collect();
+    let data: Vec<f32> = (0..6 * 3).map(|i| (10 * (i / 3) + i % 3) as f32).collect();
     let t = Tensor::<4>::from_data(TensorData::new(data, [6, 3, 1, 1]), &device);
-    assert_eq!(values(take_diagonal_channels(t)), [0.0, 11.0, 22.0, 30.0, 41.0, 52.0]);
+    assert_eq!(
+        values(take_diagonal_channels(t)),
+        [0.0, 11.0, 22.0, 30.0, 41.0, 52.0]
+    );
 }
 
 #[test]
@@ -208,9 +226,16 @@ fn check_shapes(cfg: &AvatarConfig, n_cameras: usize, b: usize) {
     // Decoder outputs in grid form.
     let k = cfg.prim_grid();
     assert_eq!(model.transform.forward(out.z.clone()).dims(), [b, 9, k, k]);
-    assert_eq!(model.opacity.forward_slab(out.z.clone()).dims(), [b, cfg.m, k * cfg.m, k * cfg.m]);
+    assert_eq!(
+        model.opacity.forward_slab(out.z.clone()).dims(),
+        [b, cfg.m, k * cfg.m, k * cfg.m]
+    );
     // Colour light, calibration and background.
-    let l = Tensor::<3>::random([b, 3, cfg.n_lights], Distribution::Uniform(0.0, 1.0), &device);
+    let l = Tensor::<3>::random(
+        [b, 3, cfg.n_lights],
+        Distribution::Uniform(0.0, 1.0),
+        &device,
+    );
     let (_, _, rgb) = model.decode(out.z, LightInput::Rgb(l), randn([b, 3], &device));
     assert_eq!(rgb.dims(), [b, 3 * v, n]);
     let cams = Tensor::<1, Int>::from_data(
@@ -218,9 +243,15 @@ fn check_shapes(cfg: &AvatarConfig, n_cameras: usize, b: usize) {
         &device,
     );
     let px = randn([b, 7, 3], &device);
-    assert_eq!(model.calibration.forward(px.clone(), cams.clone()).dims(), [b, 7, 3]);
+    assert_eq!(
+        model.calibration.forward(px.clone(), cams.clone()).dims(),
+        [b, 7, 3]
+    );
     // Identity at initialisation.
-    assert_eq!(values(model.calibration.forward(px.clone(), cams.clone())), values(px));
+    assert_eq!(
+        values(model.calibration.forward(px.clone(), cams.clone())),
+        values(px)
+    );
     let bg = model
         .background
         .forward(cams, [cfg.image_height, cfg.image_width]);
@@ -245,10 +276,17 @@ fn shapes_small_forward_runs() {
 fn pose_application_with_a_known_rotation() {
     let device = device();
     // 90 degrees about z: x -> y, y -> -x.
-    let r = Tensor::<3>::from_floats([[[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]], &device);
+    let r = Tensor::<3>::from_floats(
+        [[[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]],
+        &device,
+    );
     let t = Tensor::<2>::from_floats([[0.5, -0.25, 2.0]], &device);
-    let template = Tensor::<2>::from_floats([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]], &device);
-    let dv = Tensor::<3>::from_floats([[[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]], &device);
+    let template =
+        Tensor::<2>::from_floats([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0]], &device);
+    let dv = Tensor::<3>::from_floats(
+        [[[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]],
+        &device,
+    );
     let v = values(apply_pose(template, dv, r, t));
     // (1,1,0) -> (-1,1,0); (0,2,0) -> (-2,0,0); (1,0,3) -> (0,1,3); plus t.
     let want = [-0.5, 0.75, 2.0, -1.5, -0.25, 2.0, 0.5, 0.75, 5.0];
@@ -264,7 +302,12 @@ fn pose_application_with_a_known_rotation() {
         &device,
     );
     let tmpl = Tensor::<2>::from_floats([[1.0, 2.0, 3.0]], &device);
-    let v = values(apply_pose(tmpl, Tensor::zeros([2, 1, 3], &device), r2, Tensor::zeros([2, 3], &device)));
+    let v = values(apply_pose(
+        tmpl,
+        Tensor::zeros([2, 1, 3], &device),
+        r2,
+        Tensor::zeros([2, 3], &device),
+    ));
     assert_eq!(v, [-2.0, 1.0, 3.0, 1.0, 2.0, 3.0]);
 }
 
@@ -302,7 +345,9 @@ fn encoder_scaling_and_kl() {
     let device = device();
     device.seed(6);
     let cfg = AvatarConfig::tiny();
-    let model = AvatarModelConfig::from_avatar(&cfg, 1).unwrap().init(&device);
+    let model = AvatarModelConfig::from_avatar(&cfg, 1)
+        .unwrap()
+        .init(&device);
     let mut inp = inputs(&cfg, 2, &device);
     inp.eps = None;
     let out = model.forward(inp);
@@ -318,7 +363,9 @@ fn encoder_scaling_and_kl() {
 #[test]
 fn calibration_keeps_the_reference_camera_fixed() {
     let device = Device::flex().autodiff();
-    let cal = ColorCalibrationConfig::new(3).with_reference(1).init(&device);
+    let cal = ColorCalibrationConfig::new(3)
+        .with_reference(1)
+        .init(&device);
     let cams = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64, 1, 2], [3]), &device);
     let px = Tensor::<3>::ones([3, 2, 3], &device);
     let loss = cal.forward(px, cams).sum();
@@ -335,7 +382,9 @@ fn calibration_keeps_the_reference_camera_fixed() {
 fn model_config_rejects_bad_values() {
     let mut c = AvatarConfig::tiny();
     c.n_prim = 15;
-    let e = AvatarModelConfig::from_avatar(&c, 2).unwrap_err().to_string();
+    let e = AvatarModelConfig::from_avatar(&c, 2)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("n_prim = 15 is not a square"), "{e}");
     let e = AvatarModelConfig::from_avatar(&AvatarConfig::tiny(), 0)
         .unwrap_err()

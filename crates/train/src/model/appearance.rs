@@ -85,7 +85,10 @@ impl AppearanceDecoderConfig {
     pub fn init(&self, device: &Device) -> AppearanceDecoder {
         let slab = self.grid * self.m;
         let n = stages_to(slab);
-        assert!(n >= 1, "appearance slab side {slab} needs at least one stage");
+        assert!(
+            n >= 1,
+            "appearance slab side {slab} needs at least one stage"
+        );
         let mut ch = travatar_core::config::decoder_widths(self.width, self.min_width, n);
         ch.push(3 * self.m);
         let c0 = ch[0];
@@ -117,8 +120,7 @@ impl AppearanceDecoderConfig {
                 n_lights: self.n_lights,
             },
             AppearanceVariant::Nl => AppearanceDecoder {
-                fc: LinearConfig::new(self.z_dim + VIEW_DIM + self.n_lights, c0 * 16)
-                    .init(device),
+                fc: LinearConfig::new(self.z_dim + VIEW_DIM + self.n_lights, c0 * 16).init(device),
                 ups: (0..n).map(up).collect(),
                 light_fc: None,
                 light_ups: Vec::new(),
@@ -163,8 +165,7 @@ impl AppearanceDecoder {
             }
             None => {
                 let x = Tensor::cat(vec![z, view, light], 1);
-                let mut h =
-                    leaky_relu(self.fc.forward(x).reshape([b, self.c0, 4, 4]), LEAKY_SLOPE);
+                let mut h = leaky_relu(self.fc.forward(x).reshape([b, self.c0, 4, 4]), LEAKY_SLOPE);
                 let n = self.ups.len();
                 for (i, up) in self.ups.iter().enumerate() {
                     h = up.forward(h);
@@ -199,7 +200,8 @@ impl AppearanceDecoder {
             bl == b && three == 3,
             "colour light is [{bl}, {three}, {nl}], expected [{b}, 3, n_lights]"
         );
-        let rep = |t: Tensor<2>, d: usize| t.unsqueeze_dim::<3>(1).repeat_dim(1, 3).reshape([3 * b, d]);
+        let rep =
+            |t: Tensor<2>, d: usize| t.unsqueeze_dim::<3>(1).repeat_dim(1, 3).reshape([3 * b, d]);
         let out = self.forward(
             rep(z, zd),
             light_rgb.reshape([3 * b, nl]),
@@ -213,7 +215,11 @@ impl AppearanceDecoder {
 /// keeping channel block `c` of item `3 b + c`.
 pub fn take_diagonal_channels(out: Tensor<4>) -> Tensor<4> {
     let [b3, ch, k, k2] = out.dims();
-    assert!(b3 % 3 == 0 && ch % 3 == 0, "take_diagonal_channels of {:?}", [b3, ch, k, k2]);
+    assert!(
+        b3 % 3 == 0 && ch % 3 == 0,
+        "take_diagonal_channels of {:?}",
+        [b3, ch, k, k2]
+    );
     let (b, v) = (b3 / 3, ch / 3);
     let out = out.reshape([b, 3, 3, v * k * k2]);
     let blocks = (0..3)

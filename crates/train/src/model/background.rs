@@ -3,8 +3,8 @@
 //! to the image size. Composited as `I = rgb + (1 - A) bg` (premultiplied
 //! foreground, see `travatar_core::raymarch`).
 
-use burn::nn::Initializer;
 use burn::module::Param;
+use burn::nn::Initializer;
 use burn::prelude::*;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};

@@ -5,8 +5,8 @@
 //! gradient), which removes the global gain/bias ambiguity with the
 //! appearance decoder.
 
-use burn::nn::Initializer;
 use burn::module::Param;
+use burn::nn::Initializer;
 use burn::prelude::*;
 
 /// Configuration of [`ColorCalibration`].

@@ -103,7 +103,10 @@ impl MotionEncoder {
     /// pose and the expression code's Gaussian.
     pub fn forward(&self, views: Tensor<4>) -> MotionCode {
         let [b, v, h, w] = views.dims();
-        assert_eq!(v, N_VIEWS, "the motion encoder takes {N_VIEWS} views, got {v}");
+        assert_eq!(
+            v, N_VIEWS,
+            "the motion encoder takes {N_VIEWS} views, got {v}"
+        );
         let mut x = views.reshape([b * v, 1, h, w]);
         for conv in &self.convs {
             x = leaky_relu(conv.forward(x), LEAKY_SLOPE);
@@ -162,7 +165,12 @@ pub fn rotation_from_6d(x: Tensor<2>) -> Tensor<3> {
 }
 
 fn normalize(v: Tensor<2>) -> Tensor<2> {
-    let n = v.clone().powf_scalar(2.0).sum_dim(1).add_scalar(1e-12).sqrt();
+    let n = v
+        .clone()
+        .powf_scalar(2.0)
+        .sum_dim(1)
+        .add_scalar(1e-12)
+        .sqrt();
     v / n
 }
 

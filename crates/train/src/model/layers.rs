@@ -28,9 +28,9 @@
 //! marcher's flat `[n_prim][z][y][x][rgba]` (see
 //! `travatar_core::raymarch::sample`).
 
+use burn::module::Param;
 use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig};
-use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::activation::leaky_relu;
 
@@ -43,7 +43,7 @@ pub const LEAKY_SLOPE: f64 = 0.2;
 /// If `size` is not 4 times a power of two.
 pub fn stages_to(size: usize) -> usize {
     assert!(
-        size >= 4 && size % 4 == 0 && (size / 4).is_power_of_two(),
+        size >= 4 && size.is_multiple_of(4) && (size / 4).is_power_of_two(),
         "decoder output side {size} is not 4 * 2^n"
     );
     (size / 4).trailing_zeros() as usize
@@ -190,7 +190,11 @@ pub fn slab_to_grid(slab: Tensor<4>, c: usize, m: usize) -> Tensor<4> {
 /// The inverse of [`slab_to_grid`].
 pub fn grid_to_slab(grid: Tensor<4>, c: usize, m: usize) -> Tensor<4> {
     let [b, ch, k, k2] = grid.dims();
-    assert!(ch == c * m * m * m && k == k2, "grid {:?} is not [B, {c} m^3, k, k]", [b, ch, k, k2]);
+    assert!(
+        ch == c * m * m * m && k == k2,
+        "grid {:?} is not [B, {c} m^3, k, k]",
+        [b, ch, k, k2]
+    );
     grid.reshape([b, c, m, m, m, k, k]) // [b, c, z, y, x, row, col]
         .permute([0, 1, 2, 5, 3, 6, 4]) // [b, c, z, row, y, col, x]
         .flip([4])
