@@ -2,5 +2,7 @@
 //! (flex backend on CPU; `wgpu` / `cuda` features for GPUs).
 //!
 //! - [`model`]: the networks and the combined [`model::AvatarModel`].
+//! - [`loss`]: the training losses and their weighted total [`loss::total_loss`].
 
+pub mod loss;
 pub mod model;
