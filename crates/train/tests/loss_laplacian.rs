@@ -73,7 +73,12 @@ fn off_span(m: &Mesh) -> Vec<Vec3> {
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            *p + 0.01 * Vec3::new((i as f32 * 0.7).sin(), (i as f32 * 1.3).cos(), (i as f32).sin())
+            *p + 0.01
+                * Vec3::new(
+                    (i as f32 * 0.7).sin(),
+                    (i as f32 * 1.3).cos(),
+                    (i as f32).sin(),
+                )
         })
         .collect()
 }
@@ -161,7 +166,10 @@ fn loss_matches_naive_sum_over_core_results() {
     naive /= items.len() as f64;
     let batch = Tensor::cat(items.iter().map(|v| to_tensor(v, &d)).collect(), 0);
     let got = scalar(loss.forward(batch)) as f64;
-    assert!(naive > 1e-3, "fixture: the loss should not vanish ({naive})");
+    assert!(
+        naive > 1e-3,
+        "fixture: the loss should not vanish ({naive})"
+    );
     assert!(((got - naive) / naive).abs() < 1e-4, "{got} vs {naive}");
 
     // A shape in the blendshape span has (nearly) no loss.
@@ -186,7 +194,11 @@ fn gradients_flow_through_the_head_pose() {
     // unpose inverts apply_pose.
     let want = values(dv.clone() + tmpl.unsqueeze_dim::<3>(0));
     let got = values(local.clone());
-    let e = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    let e = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
     assert!(e < 1e-5, "{e}");
     let g = loss.forward(local).backward();
     let gv = values(dv.grad(&g).expect("gradient to dv"));

@@ -32,7 +32,10 @@ fn close(a: f32, b: f32, tol: f32) -> bool {
 /// Every value of a gradient is finite, and not all are zero.
 fn assert_grad<const D: usize>(name: &str, g: Option<Tensor<D>>) {
     let g = values(g.unwrap_or_else(|| panic!("{name}: no gradient")));
-    assert!(g.iter().all(|x| x.is_finite()), "{name}: non-finite gradient");
+    assert!(
+        g.iter().all(|x| x.is_finite()),
+        "{name}: non-finite gradient"
+    );
     assert!(g.iter().any(|x| *x != 0.0), "{name}: zero gradient");
 }
 
@@ -79,14 +82,21 @@ fn l1_matches_naive_with_mono_and_weights() {
 #[test]
 fn grey_conversion_and_mono_flags() {
     let d = device();
-    let g = values(to_grey(from_vec(vec![1.0, 0.0, 0.0, 0.0, 2.0, 0.0], [2, 3], &d)));
+    let g = values(to_grey(from_vec(
+        vec![1.0, 0.0, 0.0, 0.0, 2.0, 0.0],
+        [2, 3],
+        &d,
+    )));
     assert!(close(g[0], 0.2126, 1e-6) && close(g[2], 0.2126, 1e-6));
     assert!(close(g[4], 2.0 * 0.7152, 1e-6));
     // A grey target replicated to RGB is its own grey (the weights sum to 1).
     let r = values(to_grey(from_vec(vec![0.3; 3], [1, 3], &d)));
     assert!(r.iter().all(|x| close(*x, 0.3, 1e-6)));
     let cams = Tensor::<1, Int>::from_data(TensorData::new(vec![2i64, 0, 1, 2], [4]), &d);
-    assert_eq!(values(mono_per_ray(cams, &[false, true, true])), [1.0, 0.0, 1.0, 1.0]);
+    assert_eq!(
+        values(mono_per_ray(cams, &[false, true, true])),
+        [1.0, 0.0, 1.0, 1.0]
+    );
     // Images: item 1 grey, item 0 untouched.
     let img = randn([2, 3, 2, 2], &d);
     let out = values(grey_images(img.clone(), from_vec(vec![0.0, 1.0], [2], &d)));
@@ -136,7 +146,11 @@ fn primitive_rt_matches_naive() {
     let ms = per.iter().sum::<f32>() / (b * n) as f32;
     let norm = per.iter().map(|x| x.sqrt()).sum::<f32>() / (b * n) as f32;
     let wt = from_vec(w.clone(), [n], &d);
-    let got = scalar(primitive_rt_loss(t.clone(), Some(wt.clone()), RtForm::MeanSquared));
+    let got = scalar(primitive_rt_loss(
+        t.clone(),
+        Some(wt.clone()),
+        RtForm::MeanSquared,
+    ));
     assert!(close(got, ms, 1e-5), "{got} vs {ms}");
     let got = scalar(primitive_rt_loss(t.clone(), Some(wt), RtForm::Norm));
     assert!(close(got, norm, 1e-5), "{got} vs {norm}");
@@ -152,7 +166,11 @@ fn primitive_rt_matches_naive() {
             }
         }
     }
-    let z = scalar(primitive_rt_loss(from_vec(only_scale, [b, 9, n], &d), None, RtForm::MeanSquared));
+    let z = scalar(primitive_rt_loss(
+        from_vec(only_scale, [b, 9, n], &d),
+        None,
+        RtForm::MeanSquared,
+    ));
     assert_eq!(z, 0.0);
 }
 
@@ -197,7 +215,14 @@ fn kld_matches_mvp_formula() {
     let got = scalar(kld_loss(mu, ls));
     assert!(close(got, want, 1e-5), "{got} vs {want}");
     // Zero at the prior.
-    assert!(scalar(kld_loss(Tensor::zeros([2, 4], &d), Tensor::zeros([2, 4], &d))).abs() < 1e-7);
+    assert!(
+        scalar(kld_loss(
+            Tensor::zeros([2, 4], &d),
+            Tensor::zeros([2, 4], &d)
+        ))
+        .abs()
+            < 1e-7
+    );
 }
 
 #[test]
@@ -242,7 +267,9 @@ fn outputs(cfg: &AvatarConfig, b: usize, d: &Device) -> AvatarOutputs {
     AvatarOutputs {
         vertices: randn([b, cfg.n_mesh, 3], d),
         motion: MotionCode {
-            rotation: Tensor::<2>::eye(3, d).unsqueeze_dim::<3>(0).repeat_dim(0, b),
+            rotation: Tensor::<2>::eye(3, d)
+                .unsqueeze_dim::<3>(0)
+                .repeat_dim(0, b),
             translation: randn([b, 3], d),
             mu: randn([b, cfg.z_dim], d).require_grad(),
             logstd: randn([b, cfg.z_dim], d).mul_scalar(0.1).require_grad(),
@@ -280,7 +307,11 @@ fn total_applies_the_config_weights_and_skips_zero_ones() {
     // Computed terms: l1, prim_rt, volume, kld; VGG, GAN and Laplacian lack
     // their inputs.
     let l1 = scalar(l1_loss(rays.pred.clone(), rays.target.clone(), None, None));
-    let rt = scalar(primitive_rt_loss(out.transforms.clone(), None, RtForm::MeanSquared));
+    let rt = scalar(primitive_rt_loss(
+        out.transforms.clone(),
+        None,
+        RtForm::MeanSquared,
+    ));
     let vol = scalar(volume_loss(out.transforms.clone(), VolumeReduction::Sum));
     let kl = scalar(kld_loss(out.motion.mu.clone(), out.motion.logstd.clone()));
     assert_eq!(terms.l1, Some(l1));

@@ -77,7 +77,10 @@ fn tensor_file_round_trip_and_checks() {
     // Truncated data is refused, naming the tensor.
     std::fs::write(&p, &bytes[..bytes.len() - 4]).unwrap();
     let e = read_tensor_file(&p).unwrap_err().to_string();
-    assert!(e.contains("small.safetensors") && e.contains("b.bias"), "{e}");
+    assert!(
+        e.contains("small.safetensors") && e.contains("b.bias"),
+        "{e}"
+    );
     std::fs::write(&p, b"abc").unwrap();
     assert!(read_tensor_file(&p).is_err());
     // Shape and data disagree: refused when writing.
@@ -117,13 +120,20 @@ fn weights_load_and_wrong_shapes_are_refused() {
     missing.remove("features.21.bias");
     write_tensor_file(&p, &missing, &BTreeMap::new()).unwrap();
     let e = Vgg16::load(&p, &d).unwrap_err().to_string();
-    assert!(e.contains("features.21.bias") && e.contains("missing"), "{e}");
+    assert!(
+        e.contains("features.21.bias") && e.contains("missing"),
+        "{e}"
+    );
 }
 
 #[test]
 fn no_file_skips_with_a_warning() {
     let d = device();
-    assert!(VggLoss::from_config(&VggLossConfig::new(), &d).unwrap().is_none());
+    assert!(
+        VggLoss::from_config(&VggLossConfig::new(), &d)
+            .unwrap()
+            .is_none()
+    );
     let cfg = VggLossConfig::new().with_weights(Some("/nonexistent/vgg.safetensors".into()));
     assert!(VggLoss::from_config(&cfg, &d).is_err());
 }
@@ -140,12 +150,16 @@ fn loss_is_zero_for_identical_positive_otherwise_and_differentiable() {
     let dims: Vec<_> = feats.iter().map(|f| f.dims()).collect();
     assert_eq!(
         dims,
-        [[1, 64, 8, 8], [1, 128, 4, 4], [1, 256, 2, 2], [1, 512, 1, 1]]
+        [
+            [1, 64, 8, 8],
+            [1, 128, 4, 4],
+            [1, 256, 2, 2],
+            [1, 512, 1, 1]
+        ]
     );
     assert_eq!(scalar(loss.forward(target.clone(), target.clone())), 0.0);
-    let pred = (target.clone()
-        + Tensor::random([1, 3, 8, 8], Distribution::Normal(0.0, 0.1), &d))
-    .require_grad();
+    let pred = (target.clone() + Tensor::random([1, 3, 8, 8], Distribution::Normal(0.0, 0.1), &d))
+        .require_grad();
     let l = loss.forward(pred.clone(), target.clone());
     let v = scalar(l.clone());
     assert!(v > 0.0 && v.is_finite(), "{v}");

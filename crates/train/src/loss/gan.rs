@@ -21,8 +21,8 @@
 //! &avatar)` keeps only the avatar's), then steps the discriminator's own
 //! optimiser on [`discriminator_loss`], which detaches its inputs.
 
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{leaky_relu, softplus};
 use serde::{Deserialize, Serialize};
@@ -74,7 +74,10 @@ fn conv(cin: usize, cout: usize, stride: usize, device: &Device) -> Conv2d {
 impl PatchDiscriminatorConfig {
     /// Initialises the discriminator.
     pub fn init(&self, device: &Device) -> PatchDiscriminator {
-        assert!(self.n_layers >= 1, "PatchGAN needs at least one strided layer");
+        assert!(
+            self.n_layers >= 1,
+            "PatchGAN needs at least one strided layer"
+        );
         let mut convs = vec![conv(self.in_channels, self.width, 2, device)];
         let mut c = self.width;
         for i in 1..=self.n_layers {
@@ -129,8 +132,9 @@ pub fn discriminator_loss(
     let dr = disc.forward(real.detach());
     let df = disc.forward(fake.detach());
     match kind {
-        GanKind::Lsgan => (dr.sub_scalar(1.0).powi_scalar(2).mean() + df.powi_scalar(2).mean())
-            .mul_scalar(0.5),
+        GanKind::Lsgan => {
+            (dr.sub_scalar(1.0).powi_scalar(2).mean() + df.powi_scalar(2).mean()).mul_scalar(0.5)
+        }
         GanKind::NonSaturating => softplus(dr.neg(), 1.0).mean() + softplus(df, 1.0).mean(),
     }
 }

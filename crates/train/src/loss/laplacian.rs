@@ -57,7 +57,11 @@ pub struct SparseRows {
 impl SparseRows {
     /// The rows of a square CSR matrix.
     pub fn from_csr(m: &CsrMatrix, device: &Device) -> Self {
-        assert_eq!(m.n_rows(), m.n_cols(), "SparseRows: the matrix must be square");
+        assert_eq!(
+            m.n_rows(),
+            m.n_cols(),
+            "SparseRows: the matrix must be square"
+        );
         let n = m.n_rows();
         let k = (0..n).map(|i| m.row(i).count()).max().unwrap_or(0).max(1);
         let mut index = vec![0i64; n * k];
@@ -79,7 +83,11 @@ impl SparseRows {
     /// `M v` per item and coordinate: `[B, n, C] -> [B, n, C]`.
     pub fn apply(&self, v: Tensor<3>) -> Tensor<3> {
         let [b, n, c] = v.dims();
-        assert_eq!(n, self.n, "SparseRows::apply: {n} rows given, {} expected", self.n);
+        assert_eq!(
+            n, self.n,
+            "SparseRows::apply: {n} rows given, {} expected",
+            self.n
+        );
         let g = v.select(1, self.index.clone()).reshape([b, n, self.k, c]);
         let w = self.weight.clone().reshape([1, n, self.k, 1]);
         (g * w).sum_dim(2).reshape([b, n, c])
@@ -159,7 +167,9 @@ impl ProjectionBasis {
             let rest = dot(&w, &w).sqrt();
             if norm0 == 0.0 || rest <= tolerance * norm0 {
                 if j == 0 {
-                    return Err(Error::invalid("projection basis: the neutral shape is all zeros"));
+                    return Err(Error::invalid(
+                        "projection basis: the neutral shape is all zeros",
+                    ));
                 }
                 dropped.push(j - 1);
                 continue;
@@ -197,9 +207,7 @@ impl ProjectionBasis {
         );
         let flat = v.reshape([b, 3 * n]);
         let coords = flat.matmul(self.q.clone());
-        coords
-            .matmul(self.q.clone().transpose())
-            .reshape([b, n, 3])
+        coords.matmul(self.q.clone().transpose()).reshape([b, n, 3])
     }
 }
 
@@ -255,7 +263,13 @@ impl LaplacianLoss {
             Some(m) => mask_weights(m, config.face_weight as f32, config.rest_weight as f32),
             None => vec![1.0; n],
         };
-        Self::new(&l, ProjectionBasis::from_mesh(mesh, device)?, &w, config, device)
+        Self::new(
+            &l,
+            ProjectionBasis::from_mesh(mesh, device)?,
+            &w,
+            config,
+            device,
+        )
     }
 
     /// The loss from its parts: `laplacian` `n x n`, `basis` of `n` vertices,

@@ -103,7 +103,11 @@ pub fn primitive_rt_loss(
 ) -> Tensor<1> {
     let [b, _, n] = check(&transforms);
     // [B, n]: |dpos_k|^2 + |drot_k|^2.
-    let sq = transforms.narrow(1, 0, 6).powi_scalar(2).sum_dim(1).reshape([b, n]);
+    let sq = transforms
+        .narrow(1, 0, 6)
+        .powi_scalar(2)
+        .sum_dim(1)
+        .reshape([b, n]);
     let sq = match weight {
         Some(w) => {
             assert_eq!(w.dims(), [n], "primitive_rt_loss: one weight per primitive");

@@ -68,7 +68,7 @@ pub fn write_tensor_file(
     }
     let mut head = serde_json::to_vec(&Value::Object(header)).expect("JSON of plain values");
     // safetensors pads the header with spaces to a multiple of 8.
-    while head.len() % 8 != 0 {
+    while !head.len().is_multiple_of(8) {
         head.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + head.len() + offset);

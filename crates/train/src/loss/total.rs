@@ -221,11 +221,14 @@ pub fn total_loss(
         return lt;
     }
     // One read-back for every logged value (one device sync).
-    let values = Tensor::cat(terms.iter().map(|(_, _, t)| t.clone().detach()).collect(), 0)
-        .into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .unwrap_or_else(|_| vec![f32::NAN; terms.len()]);
+    let values = Tensor::cat(
+        terms.iter().map(|(_, _, t)| t.clone().detach()).collect(),
+        0,
+    )
+    .into_data()
+    .convert::<f32>()
+    .try_to_vec::<f32>()
+    .unwrap_or_else(|_| vec![f32::NAN; terms.len()]);
     let mut total: Option<Tensor<1>> = None;
     for ((term, w, t), v) in terms.into_iter().zip(values) {
         lt.total_value += (w as f32) * v;

@@ -24,9 +24,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::module::Param;
+use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
-use burn::nn::PaddingConfig2d;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 use travatar_core::{Error, Result};
@@ -130,7 +130,9 @@ impl Vgg16 {
                 ));
             }
             if let Some(k) = t.data.iter().position(|v| !v.is_finite()) {
-                return Err(format!("VGG-16 weights: tensor {name}: value {k} is not finite"));
+                return Err(format!(
+                    "VGG-16 weights: tensor {name}: value {k} is not finite"
+                ));
             }
             Ok(t.clone())
         };
