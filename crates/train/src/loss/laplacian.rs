@@ -5,7 +5,7 @@
 //! with `L` the template's sparse Laplacian and `B` the neutral shape and
 //! the blendshapes of the template, so the mesh is pulled towards the
 //! smoothness of the nearest blendshape expression rather than towards a flat
-//! surface. The paper "appl[ies] a predefined mask on the base mesh to assign
+//! surface. The paper applies "a predefined mask on the base mesh to assign
 //! higher weights of `L_Lap` and `L_pR` on facial regions": our reading is a
 //! per-vertex weight `w_i` on the squared norm of each vertex's Laplacian
 //! residual,
