@@ -4,6 +4,8 @@
 //! - [`model`]: the networks and the combined [`model::AvatarModel`].
 //! - [`render`]: differentiable rendering: primitive composition, the
 //!   ray-march op, image formation, ray sampling, [`render::render_batch`].
+//! - [`loss`]: the training losses and their weighted total [`loss::total_loss`].
 
+pub mod loss;
 pub mod model;
 pub mod render;
