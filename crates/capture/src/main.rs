@@ -36,6 +36,10 @@ enum Command {
     /// A Multiface subject (KRT, frame_list.txt, images, tracked meshes)
     /// into a dataset with fixed lighting and linearised images.
     ImportMultiface(cmd::import_multiface::ImportMultifaceArgs),
+    /// A synthetic light-stage capture (procedural subject, group-light
+    /// patterns, background plates, ground truth and environment-lit test
+    /// frames) written as a dataset v1 folder.
+    Synth(cmd::synth::SynthArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -47,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::RenderScene(args) => cmd::render_scene::run(args),
         Command::Ingest(args) => cmd::ingest::run(args),
         Command::ImportMultiface(args) => cmd::import_multiface::run(args),
+        Command::Synth(args) => cmd::synth::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,9 +1,14 @@
 //! Trainer of travatar: the relightable avatar model of TRAvatar on burn
 //! (flex backend on CPU; `wgpu` / `cuda` features for GPUs).
 //!
-//! - [`model`]: the networks and the combined [`model::AvatarModel`];
+//! - [`model`]: the networks and the combined [`model::AvatarModel`].
+//! - [`render`]: differentiable rendering: primitive composition, the
+//!   ray-march op, image formation, ray sampling, [`render::render_batch`].
+//! - [`loss`]: the training losses and their weighted total [`loss::total_loss`].
 //! - [`export`]: the model to an avatar package (`decoders.onnx`,
-//!   `expression.onnx`, manifest, template).
+//!   `expression.onnx`, manifest, template; `docs/package.md`).
 
 pub mod export;
+pub mod loss;
 pub mod model;
+pub mod render;

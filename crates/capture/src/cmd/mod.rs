@@ -6,3 +6,4 @@ pub mod lights;
 pub mod plan;
 pub mod render_scene;
 pub mod rig;
+pub mod synth;
