@@ -1,0 +1,128 @@
+//! The run folder: what `travatar-train fit` writes and `eval` (and later
+//! `export`) read.
+//!
+//! ```text
+//! RUN/
+//!   run.json         RunInfo: config, variant, seed, dataset and its fingerprint,
+//!                    train / held-out cameras, encoder views, template placement
+//!   template.glb     the template fitted to the first frame (world millimetres)
+//!   checkpoint.bin   the latest checkpoint (crate::checkpoint), written atomically
+//!   losses.csv       one row per logged iteration: iteration, total, each weighted term
+//!   losses.png       line plots of losses.csv (log scale)
+//!   timing.csv       iteration, seconds per iteration, rays per second
+//!   preview/iter_NNNNNNN.png   ground truth | render | error, a few views
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use travatar_core::config::AvatarConfig;
+
+use crate::checkpoint::DatasetFingerprint;
+
+/// File names inside a run folder.
+pub mod files {
+    /// The run description.
+    pub const RUN: &str = "run.json";
+    /// The fitted template.
+    pub const TEMPLATE: &str = "template.glb";
+    /// The latest checkpoint.
+    pub const CHECKPOINT: &str = "checkpoint.bin";
+    /// Loss log.
+    pub const LOSSES: &str = "losses.csv";
+    /// Loss plot.
+    pub const PLOT: &str = "losses.png";
+    /// Timing log.
+    pub const TIMING: &str = "timing.csv";
+    /// Preview folder.
+    pub const PREVIEW: &str = "preview";
+}
+
+/// How the template was placed on the subject at initialisation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TemplateFit {
+    /// `head_pose` (the first frame's known pose), `visual_hull` (silhouettes
+    /// from the background plates) or `camera_convergence` (no plates: the
+    /// point nearest every optical axis, native size).
+    pub method: String,
+    /// Where the template came from: `dataset` (template.glb) or
+    /// `procedural` (a head-sized ellipsoid).
+    pub source: String,
+    /// Uniform scale applied to the template (mm per template mm).
+    pub scale: f64,
+    /// Rotation template -> world, row major.
+    pub rotation: [[f64; 3]; 3],
+    /// Translation, world mm.
+    pub translation: [f64; 3],
+    /// Model-space origin in world mm: `x_world = volradius x_model + origin`
+    /// (the placed template's bounding-box centre).
+    pub origin: [f64; 3],
+}
+
+/// `run.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunInfo {
+    /// Format version of run.json (1).
+    pub version: u32,
+    /// Preset name the run started from.
+    pub preset: String,
+    /// Paper variant (`ours`, `nl`, `nl-env`, `nl-lcl`, `nl-ts`).
+    pub variant: String,
+    /// The model's configuration (preset sizes with n_mesh, n_lights and the
+    /// image size taken from the dataset).
+    pub config: AvatarConfig,
+    /// Seed of initialisation, data order, rays and noise.
+    pub seed: u64,
+    /// The dataset folder at fit time.
+    pub dataset: PathBuf,
+    /// Its fingerprint (a resume must match it).
+    pub fingerprint: DatasetFingerprint,
+    /// Cameras trained on.
+    pub train_cameras: Vec<String>,
+    /// Cameras held out for evaluation (the dataset's split, else chosen at fit time).
+    pub held_out_cameras: Vec<String>,
+    /// Where the held-out cameras came from: `dataset` or `fit`.
+    pub split_source: String,
+    /// The motion encoder's front, left and right cameras.
+    pub encoder_cameras: [String; 3],
+    /// Template placement.
+    pub template: TemplateFit,
+    /// Program and version.
+    pub created_by: String,
+}
+
+/// Current version of run.json.
+pub const RUN_VERSION: u32 = 1;
+
+impl RunInfo {
+    /// Reads `RUN/run.json`.
+    pub fn load(run: &Path) -> anyhow::Result<RunInfo> {
+        let path = run.join(files::RUN);
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: cannot read ({e}); is {} a run folder written by `travatar-train fit`?",
+                path.display(),
+                run.display()
+            )
+        })?;
+        let info: RunInfo = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: not a valid run description: {e}", path.display()))?;
+        if info.version != RUN_VERSION {
+            anyhow::bail!(
+                "{}: run.json version {}, this program reads {RUN_VERSION}",
+                path.display(),
+                info.version
+            );
+        }
+        Ok(info)
+    }
+
+    /// Writes `RUN/run.json` atomically.
+    pub fn save(&self, run: &Path) -> anyhow::Result<()> {
+        let mut text = serde_json::to_string_pretty(self)?;
+        text.push('\n');
+        travatar_core::io::write_atomic(&run.join(files::RUN), text.as_bytes())?;
+        Ok(())
+    }
+}

@@ -1,0 +1,425 @@
+//! One training step's loss: the bridge from a [`Batch`] to
+//! [`crate::render::render_batch`] and [`crate::loss::total_loss`], and the
+//! discriminator of the GAN term with its own Adam.
+//!
+//! Per batch image the rays are the stratified sample of
+//! [`crate::render::sample_rays`] (seeded per iteration) followed, when
+//! patches are on, by a `patch x patch` block of pixels at the sampler's
+//! position; both are marched in one call. L1 compares the stratified rays,
+//! VGG and GAN the patches (monochrome cameras in grey: image formation
+//! already makes them grey). Ray origins are moved by `-origin` so the
+//! marcher's model space is centred on the subject (see [`super::init`]).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use glam::Vec3;
+use travatar_core::dataset::{Backgrounds, Dataset};
+use travatar_core::imageio::LinearImage;
+use travatar_core::mesh::Mesh;
+use travatar_core::primitives::PrimitiveLayout;
+use travatar_core::raymarch::pixel_ray;
+
+use super::FitOptions;
+use super::data::encoder_views;
+use super::sampler::Batch;
+use crate::checkpoint::Checkpoint;
+use crate::eval::view_direction;
+use crate::loss::{
+    GanKind, LaplacianConfig, LaplacianLoss, LossInputs, LossSet, PatchDiscriminator,
+    PatchDiscriminatorConfig, PatchPair, RayPair, VggLoss, VggLossConfig, discriminator_loss,
+    mask_weights, primitive_face_weight, total_loss,
+};
+use crate::model::{AvatarInputs, AvatarModel, LightInput};
+use crate::render::{ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays};
+use crate::run::RunInfo;
+
+/// The logged values of one step, in [`Objective::names`] order.
+#[derive(Clone, Debug)]
+pub struct StepLog {
+    /// Values (the weighted total first).
+    pub values: Vec<f64>,
+}
+
+impl StepLog {
+    /// `name value` pairs for the progress bar.
+    pub fn summary(&self, names: &[&str]) -> String {
+        names
+            .iter()
+            .zip(&self.values)
+            .map(|(n, v)| format!("{n} {v:.4}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
+/// The default patch side for images of `w x h`: the largest power of two
+/// at most half the smaller side, capped at 64; 0 (no patches) below 16.
+pub fn default_patch(w: usize, h: usize) -> usize {
+    let half = w.min(h) / 2;
+    if half < 16 {
+        return 0;
+    }
+    let mut p = 16;
+    while p * 2 <= half && p < 64 {
+        p *= 2;
+    }
+    p
+}
+
+/// The loss of a run; see the module docs.
+pub struct Objective {
+    ds_frames: Vec<(u64, Vec<f32>)>,
+    encoder: [String; 3],
+    res: usize,
+    n_lights: usize,
+    z_dim: usize,
+    rays: usize,
+    patch: usize,
+    origin: Vec3,
+    layout: LayoutTensors,
+    render: RenderOptions,
+    set: LossSet,
+    weights: travatar_core::config::LossWeights,
+    disc: Option<(PatchDiscriminator, ModuleOptimizer)>,
+    lr: f64,
+    names: Vec<&'static str>,
+    views: HashMap<u64, Arc<Vec<f32>>>,
+    /// Patches of the last step (real, fake) for the discriminator.
+    last_patches: Option<(Tensor<4>, Tensor<4>)>,
+    /// The dataset (frames, images); kept by path to reopen cheaply.
+    ds: Arc<Dataset>,
+    device: Device,
+}
+
+impl Objective {
+    /// Builds the loss of the run `info` on `ds` with the placed `template`.
+    pub fn new(
+        info: &RunInfo,
+        ds: &Dataset,
+        template: &Mesh,
+        opts: &FitOptions,
+        device: &Device,
+    ) -> Result<Objective> {
+        let c = &info.config;
+        let layout = PrimitiveLayout::new(template, c.prim_grid())?;
+        let vgg = match &opts.vgg {
+            Some(p) if c.loss.vgg > 0.0 => VggLoss::from_config(
+                &VggLossConfig::new().with_weights(Some(p.display().to_string())),
+                device,
+            )?,
+            _ => None,
+        };
+        let laplacian = if c.loss.laplacian > 0.0 {
+            Some(LaplacianLoss::from_mesh(template, &LaplacianConfig::new(), device)?)
+        } else {
+            None
+        };
+        let prim_weight = match &template.face_weight {
+            Some(fw) => {
+                let w = mask_weights(&primitive_face_weight(&layout, fw)?, 1.0, 0.1);
+                let n = w.len();
+                Some(Tensor::from_data(TensorData::new(w, [n]), device))
+            }
+            None => None,
+        };
+        let set = LossSet {
+            vgg,
+            laplacian,
+            prim_weight,
+            ..LossSet::default()
+        };
+        let patch = opts.patch;
+        let disc = (patch > 0 && c.loss.gan > 0.0).then(|| {
+            let layers = if patch >= 32 { 3 } else if patch >= 16 { 2 } else { 1 };
+            let width = if c.decoder_width >= 256 { 64 } else { 16 };
+            (
+                PatchDiscriminatorConfig::new()
+                    .with_width(width)
+                    .with_n_layers(layers)
+                    .init(device),
+                AdamConfig::new().init(),
+            )
+        });
+        let mut names = vec!["total", "l1"];
+        if set.vgg.is_some() && patch > 0 {
+            names.push("vgg");
+        }
+        if disc.is_some() {
+            names.push("gan");
+        }
+        if set.laplacian.is_some() {
+            names.push("laplacian");
+        }
+        for (n, w) in [("prim_rt", c.loss.prim_rt), ("volume", c.loss.volume), ("kld", c.loss.kld)] {
+            if w > 0.0 {
+                names.push(n);
+            }
+        }
+        if disc.is_some() {
+            names.push("discriminator");
+        }
+        let ds = Arc::new(Dataset::open(ds.dir())?);
+        Ok(Objective {
+            ds_frames: ds.frames().iter().map(|f| (f.index, f.light.clone())).collect(),
+            encoder: info.encoder_cameras.clone(),
+            res: c.encoder_res,
+            n_lights: c.n_lights,
+            z_dim: c.z_dim,
+            rays: c.rays_per_image,
+            patch,
+            origin: glam::DVec3::from(info.template.origin).as_vec3(),
+            layout: LayoutTensors::new(&layout, device),
+            render: RenderOptions::from_avatar(c),
+            set,
+            weights: c.loss,
+            disc,
+            lr: c.lr,
+            names,
+            views: HashMap::new(),
+            last_patches: None,
+            ds,
+            device: device.clone(),
+        })
+    }
+
+    /// Column names of the loss log (the weighted total, then each term's
+    /// unweighted value).
+    pub fn names(&self) -> Vec<&'static str> {
+        self.names.clone()
+    }
+
+    fn views(&mut self, frame: u64) -> Result<Arc<Vec<f32>>> {
+        if let Some(v) = self.views.get(&frame) {
+            return Ok(v.clone());
+        }
+        if self.views.len() >= 4096 {
+            self.views.clear();
+        }
+        let v = Arc::new(encoder_views(&self.ds, &self.encoder, frame, self.res, false)?);
+        self.views.insert(frame, v.clone());
+        Ok(v)
+    }
+
+    /// The rays of a batch: stratified, then the patches.
+    fn rays(&self, batch: &Batch) -> Result<RayBatch> {
+        let ds = &self.ds;
+        let mut imgs: Vec<(Arc<LinearImage>, Option<Arc<LinearImage>>)> = Vec::new();
+        for it in &batch.items {
+            let cam = &ds.rig().cameras[it.camera];
+            let f = self.ds_frames[it.frame].0;
+            let img = ds.image(&cam.name, f)?;
+            let bg = match ds.manifest().backgrounds {
+                Backgrounds::None => None,
+                _ => Some(ds.background(&cam.name, f)?),
+            };
+            imgs.push((img, bg));
+        }
+        let samples: Vec<ImageSample> = batch
+            .items
+            .iter()
+            .zip(&imgs)
+            .map(|(it, (img, bg))| {
+                let cam = &ds.rig().cameras[it.camera];
+                ImageSample {
+                    camera: cam,
+                    camera_index: it.camera,
+                    image: img,
+                    background: bg.as_deref(),
+                    gain: ds.manifest().gain_of(&cam.name),
+                }
+            })
+            .collect();
+        let mut rb = sample_rays(
+            &samples,
+            &SampleOptions {
+                rays_per_image: self.rays,
+                seed: batch.ray_seed,
+                jitter: false,
+            },
+        )?;
+        if self.patch > 0 {
+            let p = self.patch;
+            let mut target = Vec::new();
+            let mut bgv = Vec::new();
+            let r = self.rays;
+            for (b, (it, s)) in batch.items.iter().zip(&samples).enumerate() {
+                let (w, h) = (s.camera.width as usize, s.camera.height as usize);
+                let (p, x0, y0) = if p <= w && p <= h {
+                    let x0 = (it.patch[0] * (w - p + 1) as f64) as usize;
+                    let y0 = (it.patch[1] * (h - p + 1) as f64) as usize;
+                    (p, x0.min(w - p), y0.min(h - p))
+                } else {
+                    anyhow::bail!(
+                        "patch side {p} does not fit camera {:?} ({w}x{h}); pass a smaller --patch",
+                        s.camera.name
+                    );
+                };
+                let old_t = &rb.target[b * r * 3..(b + 1) * r * 3];
+                target.extend_from_slice(old_t);
+                if let Some(bg) = &rb.background {
+                    bgv.extend_from_slice(&bg[b * r * 3..(b + 1) * r * 3]);
+                }
+                for j in y0..y0 + p {
+                    for i in x0..x0 + p {
+                        rb.rays[b].push(pixel_ray(s.camera, i as f64, j as f64));
+                        rb.pixels[b].push([i as u32, j as u32]);
+                        let px = s.image.pixel(i as u32, j as u32).unwrap();
+                        if px.len() == 1 {
+                            target.extend_from_slice(&[px[0]; 3]);
+                        } else {
+                            target.extend_from_slice(&px[..3]);
+                        }
+                        if let Some(bg) = s.background {
+                            let q = bg.pixel(i as u32, j as u32).unwrap();
+                            if q.len() == 1 {
+                                bgv.extend_from_slice(&[q[0]; 3]);
+                            } else {
+                                bgv.extend_from_slice(&q[..3]);
+                            }
+                        }
+                    }
+                }
+            }
+            rb.target = target;
+            if rb.background.is_some() {
+                rb.background = Some(bgv);
+            }
+            rb.rays_per_image = r + p * p;
+        }
+        for ray in rb.rays.iter_mut().flatten() {
+            ray.origin -= self.origin;
+        }
+        Ok(rb)
+    }
+
+    /// The weighted loss of `batch` (to call `backward` on) and the logged values.
+    pub fn loss(&mut self, model: &AvatarModel, batch: &Batch) -> Result<(Tensor<1>, StepLog)> {
+        let b = batch.items.len();
+        let (res, nl, zd) = (self.res, self.n_lights, self.z_dim);
+        let device = self.device.clone();
+        let mut views = Vec::with_capacity(b * 3 * res * res);
+        let mut light = Vec::with_capacity(b * nl);
+        let mut dirs = Vec::with_capacity(b * 3);
+        let mut eps = Vec::with_capacity(b * zd);
+        for it in &batch.items {
+            let (f, l) = &self.ds_frames[it.frame];
+            let f = *f;
+            light.extend_from_slice(&l.clone());
+            views.extend_from_slice(&self.views(f)?);
+            let cam = &self.ds.rig().cameras[it.camera];
+            dirs.extend(view_direction(cam, self.origin).to_array());
+            eps.extend_from_slice(&it.eps);
+        }
+        let out = model.forward(AvatarInputs {
+            views: Tensor::from_data(TensorData::new(views, [b, 3, res, res]), &device),
+            light: LightInput::Mono(Tensor::from_data(TensorData::new(light, [b, nl]), &device)),
+            view_dir: Tensor::from_data(TensorData::new(dirs, [b, 3]), &device),
+            eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
+        });
+        let rays = self.rays(batch).context("sampling the batch's rays")?;
+        let rendered = render_batch(model, &out, &self.layout, &rays, &self.render);
+        let r = self.rays;
+        let pred = rendered.color.clone().narrow(1, 0, r).reshape([b * r, 3]);
+        let target = rendered.target.clone().narrow(1, 0, r).reshape([b * r, 3]);
+        let patches = (self.patch > 0).then(|| {
+            let p = self.patch;
+            let img = |t: Tensor<3>| t.narrow(1, r, p * p).reshape([b, p, p, 3]).permute([0, 3, 1, 2]);
+            PatchPair {
+                pred: img(rendered.color.clone()),
+                target: img(rendered.target.clone()),
+            }
+        });
+        self.last_patches = patches
+            .as_ref()
+            .map(|pp| (pp.target.clone(), pp.pred.clone().detach()));
+        let terms = total_loss(
+            &self.weights,
+            &self.set,
+            self.disc.as_ref().map(|d| &d.0),
+            LossInputs {
+                outputs: &out,
+                rays: Some(RayPair {
+                    pred,
+                    target,
+                    mono: None,
+                    weight: None,
+                }),
+                patches,
+            },
+        );
+        let named = terms.named();
+        let mut values = vec![terms.total_value as f64];
+        for n in &self.names[1..] {
+            if *n == "discriminator" {
+                values.push(f64::NAN);
+                continue;
+            }
+            values.push(
+                named
+                    .iter()
+                    .find(|(m, _)| m == n)
+                    .map_or(f64::NAN, |(_, v)| *v as f64),
+            );
+        }
+        Ok((terms.total, StepLog { values }))
+    }
+
+    /// Steps the discriminator on the last step's patches; returns its loss.
+    pub fn after_step(&mut self, _model: &AvatarModel, _batch: &Batch) -> Result<Option<f64>> {
+        let (Some((disc, optim)), Some((real, fake))) = (self.disc.take(), self.last_patches.take())
+        else {
+            return Ok(None);
+        };
+        let l = discriminator_loss(&disc, real, fake, GanKind::default());
+        let v = crate::loss::scalar(l.clone()) as f64;
+        let grads = GradientsParams::from_grads(l.backward(), &disc);
+        let mut optim = optim;
+        let disc = optim.step(self.lr, disc, grads);
+        self.disc = Some((disc, optim));
+        Ok(Some(v))
+    }
+
+    /// The discriminator and its optimizer as checkpoint blobs.
+    pub fn state_blobs(&self) -> Result<Vec<(String, Vec<u8>)>> {
+        let Some((disc, optim)) = &self.disc else {
+            return Ok(Vec::new());
+        };
+        let d = disc
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| anyhow::anyhow!("serialising the discriminator: {e}"))?;
+        let o = optim
+            .into_bytes()
+            .map_err(|e| anyhow::anyhow!("serialising the discriminator's optimizer: {e}"))?;
+        Ok(vec![
+            ("discriminator".into(), d.to_vec()),
+            ("discriminator_optimizer".into(), o.to_vec()),
+        ])
+    }
+
+    /// Restores the discriminator from a checkpoint.
+    pub fn load_state(&mut self, ckpt: &Checkpoint, _device: &Device) -> Result<()> {
+        let Some((disc, optim)) = self.disc.take() else {
+            return Ok(());
+        };
+        let (Some(d), Some(o)) = (ckpt.blob("discriminator"), ckpt.blob("discriminator_optimizer"))
+        else {
+            anyhow::bail!("the checkpoint has no discriminator state, but the run trains one");
+        };
+        let rec = burn::store::ModuleRecord::from_bytes(d.to_vec().into())
+            .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
+        let disc = disc
+            .try_load_record(rec)
+            .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
+        let rec = burn::optim::OptimizerRecord::from_bytes(o.to_vec().into())
+            .map_err(|e| anyhow::anyhow!("discriminator optimizer record: {e}"))?;
+        self.disc = Some((disc, optim.load_record(rec)));
+        Ok(())
+    }
+}
