@@ -3,6 +3,13 @@
 //!
 //! - [`model`]: the networks and the combined [`model::AvatarModel`].
 //! - [`loss`]: the training losses and their weighted total [`loss::total_loss`].
+//! - [`train`]: `travatar-train fit`, the training loop; [`checkpoint`]: its
+//!   checkpoints; [`run`]: the run folder; [`eval`]: rendering a run with the
+//!   reference marcher and `travatar-train eval`.
 
 pub mod loss;
 pub mod model;
+pub mod checkpoint;
+pub mod eval;
+pub mod run;
+pub mod train;

@@ -200,7 +200,7 @@ pub fn load_checkpoint(
     let cfg = AvatarModelConfig::from_avatar(&ckpt.meta.config, n_cams)?;
     let bad = |m: String| anyhow::anyhow!("{}: not a usable checkpoint: {m}", path.display());
     let model_bytes = ckpt.blob("model").ok_or_else(|| bad("no model record".into()))?;
-    let record = ModuleRecord::from_bytes(model_bytes.to_vec().into())
+    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes.to_vec()))
         .map_err(|e| bad(format!("model record: {e}")))?;
     let model = cfg
         .init(device)
@@ -223,7 +223,7 @@ pub fn load_checkpoint(
     let optim = AdamConfig::new().init();
     let optim = match ckpt.blob("optimizer") {
         Some(b) => {
-            let rec = burn::optim::OptimizerRecord::from_bytes(b.to_vec().into())
+            let rec = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(b.to_vec()))
                 .map_err(|e| bad(format!("optimizer record: {e}")))?;
             optim.load_record(rec)
         }
@@ -245,7 +245,7 @@ pub fn make_checkpoint(
         .clone()
         .into_data()
         .convert::<f32>()
-        .to_vec::<f32>()
+        .try_to_vec::<f32>()
         .map_err(|e| anyhow::anyhow!("template data: {e:?}"))?
         .iter()
         .flat_map(|v| v.to_le_bytes())

@@ -412,12 +412,12 @@ impl Objective {
         else {
             anyhow::bail!("the checkpoint has no discriminator state, but the run trains one");
         };
-        let rec = burn::store::ModuleRecord::from_bytes(d.to_vec().into())
+        let rec = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(d.to_vec()))
             .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
         let disc = disc
             .try_load_record(rec)
             .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
-        let rec = burn::optim::OptimizerRecord::from_bytes(o.to_vec().into())
+        let rec = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(o.to_vec()))
             .map_err(|e| anyhow::anyhow!("discriminator optimizer record: {e}"))?;
         self.disc = Some((disc, optim.load_record(rec)));
         Ok(())

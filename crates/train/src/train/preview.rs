@@ -63,7 +63,7 @@ pub fn write(
         let gain = ds.manifest().gain_of(&name);
         let bg = plate(ds, &name, frame.index, false)?;
         let pred = r.render(&views, ViewLight::Mono(&frame.light), cam, ci, gain, bg.as_deref())?;
-        let gt = target_units(&ds.image(&name, frame.index)?, gain);
+        let gt = target_units(&*ds.image(&name, frame.index)?, gain);
         let (w, h) = (cam.width as usize, cam.height as usize);
         let mut row = vec![0u8; 3 * w * 3 * h];
         for y in 0..h {

@@ -1,0 +1,186 @@
+//! `travatar-train`: fits a relightable avatar to a dataset and evaluates it.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use clap::{Parser, Subcommand};
+use travatar_train::eval::{EvalOptions, evaluate};
+use travatar_train::train::{FitOptions, Variant, fit};
+
+#[derive(Parser)]
+#[command(name = "travatar-train", version, about = "Trains and evaluates relightable volumetric head avatars (TRAvatar)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fits a model to a dataset; writes the run folder (run.json, template.glb,
+    /// checkpoint.bin, losses.csv, losses.png, timing.csv, preview/).
+    Fit {
+        /// Dataset v1 folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Model size: tiny, small or paper.
+        #[arg(long, value_parser = ["tiny", "small", "paper"])]
+        preset: String,
+        /// Run folder (created; must not hold a run unless --resume).
+        #[arg(long)]
+        out: PathBuf,
+        /// Total iterations of the run (a resume continues up to it).
+        #[arg(long, default_value_t = 1000)]
+        iters: u64,
+        /// Continue the run in --out exactly where its checkpoint stopped.
+        #[arg(long)]
+        resume: bool,
+        /// ours, or one of the paper's ablation baselines (nl, nl-env, nl-lcl, nl-ts).
+        #[arg(long, default_value = "ours", value_parser = ["ours", "nl", "nl-env", "nl-lcl", "nl-ts"])]
+        variant: String,
+        /// Seed of initialisation, data order, rays and noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint every N iterations (also at the end and on Ctrl-C; 0: only then).
+        #[arg(long, default_value_t = 500)]
+        checkpoint_every: u64,
+        /// Write a preview PNG every N iterations (0: never).
+        #[arg(long, default_value_t = 500)]
+        preview_every: u64,
+        /// Redraw losses.png every N iterations (0: only at the end).
+        #[arg(long, default_value_t = 100)]
+        plot_every: u64,
+        /// VGG-16 weights (safetensors layout) for the perceptual loss; without it
+        /// the VGG term is skipped.
+        #[arg(long)]
+        vgg: Option<PathBuf>,
+        /// Side of the image patch per batch image for the VGG and GAN terms
+        /// (default: from the image size, up to 64; 0: no patches).
+        #[arg(long)]
+        patch: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Evaluates a run: prints JSON with mae, psnr, ssim per split (novel_view on
+    /// held-out cameras, train_view, relight under the test frames' environment maps).
+    Eval {
+        /// Run folder written by `fit`.
+        #[arg(long)]
+        run: PathBuf,
+        /// Dataset v1 folder (the run's, or another capture of the same rig).
+        #[arg(long)]
+        data: PathBuf,
+        /// At most this many frames for the view splits, spread over the capture.
+        #[arg(long, default_value_t = 8)]
+        max_frames: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn run() -> anyhow::Result<i32> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Fit {
+            data,
+            preset,
+            out,
+            iters,
+            resume,
+            variant,
+            seed,
+            checkpoint_every,
+            preview_every,
+            plot_every,
+            vgg,
+            patch,
+            quiet,
+        } => {
+            let variant = Variant::parse(&variant)?;
+            if matches!(variant, Variant::NlLcl | Variant::NlTs) {
+                anyhow::bail!(
+                    "variant {} is not implemented yet (its lighting consistency loss / second training stage is missing); use ours, nl or nl-env",
+                    variant.name()
+                );
+            }
+            let stop = Arc::new(AtomicBool::new(false));
+            let s = stop.clone();
+            ctrlc::set_handler(move || {
+                if s.swap(true, Ordering::SeqCst) {
+                    eprintln!("second interrupt: exiting without a checkpoint");
+                    std::process::exit(130);
+                }
+                eprintln!("interrupt: finishing the iteration and writing a checkpoint (Ctrl-C again to abort)");
+            })?;
+            let patch = match patch {
+                Some(p) => p,
+                None => {
+                    let ds = travatar_core::dataset::Dataset::open(&data)?;
+                    let (w, h) = ds
+                        .rig()
+                        .cameras
+                        .iter()
+                        .map(|c| (c.width as usize, c.height as usize))
+                        .fold((usize::MAX, usize::MAX), |a, b| (a.0.min(b.0), a.1.min(b.1)));
+                    travatar_train::train::objective::default_patch(w, h)
+                }
+            };
+            let opts = FitOptions {
+                data,
+                preset,
+                out: out.clone(),
+                iters,
+                resume,
+                variant,
+                seed,
+                checkpoint_every,
+                preview_every,
+                plot_every,
+                progress: !quiet,
+                vgg,
+                patch,
+                stop,
+            };
+            let r = fit(&opts)?;
+            let done = r.end - r.start;
+            eprintln!(
+                "{} iterations {}..{} in {:.1} s ({:.3} s/iteration){}; run in {}",
+                done,
+                r.start,
+                r.end,
+                r.seconds,
+                r.seconds / done.max(1) as f64,
+                if r.interrupted { ", interrupted: checkpoint written" } else { "" },
+                out.display()
+            );
+            Ok(if r.interrupted { 130 } else { 0 })
+        }
+        Command::Eval {
+            run,
+            data,
+            max_frames,
+            quiet,
+        } => {
+            let v = evaluate(&EvalOptions {
+                run,
+                data,
+                max_frames,
+                progress: !quiet,
+            })?;
+            println!("{}", serde_json::to_string_pretty(&v)?);
+            Ok(0)
+        }
+    }
+}
+
+fn main() {
+    match run() {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(2);
+        }
+    }
+}

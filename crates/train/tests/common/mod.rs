@@ -1,0 +1,159 @@
+//! A tiny synthetic dataset for the trainer's tests: the core's demo head
+//! (primitives on the procedural head mesh) rendered by the reference marcher
+//! from six 32 x 24 cameras, lit linearly by a 16-light rig (each frame's
+//! colour is the head's albedo times `w . l`), per-frame background plates,
+//! and two environment-lit test frames.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+use travatar_core::dataset::{
+    Backgrounds, DatasetMeta, DatasetWriter, FrameRecord, RgbLight, TestFrameRecord,
+};
+use travatar_core::imageio::LinearImage;
+use travatar_core::raymarch::{self, Background, look_at};
+use travatar_core::rig::stage::fibonacci_sphere;
+use travatar_core::rig::{Light, Rig};
+use travatar_core::scene::demo_head;
+
+pub const N_LIGHTS: usize = 16;
+
+pub fn rig(n_lights: usize, width: u32, height: u32) -> Rig {
+    let lights = fibonacci_sphere(n_lights)
+        .into_iter()
+        .enumerate()
+        .map(|(i, d)| Light {
+            id: i as u32,
+            position: (d * 1800.0).to_array(),
+        })
+        .collect();
+    let focal = 3.2 * width.min(height) as f64;
+    let mut cameras = Vec::new();
+    for (i, az) in [-60.0f64, -30.0, 0.0, 30.0, 60.0].iter().enumerate() {
+        let a = az.to_radians();
+        let eye = DVec3::new(1000.0 * a.sin(), 0.0, 1000.0 * a.cos());
+        cameras.push(look_at(
+            &format!("cam{i}"),
+            width,
+            height,
+            focal,
+            eye,
+            DVec3::ZERO,
+            DVec3::Y,
+        ));
+    }
+    cameras.push(look_at(
+        "cam5",
+        width,
+        height,
+        focal,
+        DVec3::new(0.0, 600.0, 800.0),
+        DVec3::ZERO,
+        DVec3::Y,
+    ));
+    Rig {
+        version: 1,
+        units: "mm".into(),
+        lights,
+        cameras,
+    }
+}
+
+fn weights(n: usize) -> Vec<f32> {
+    (0..n).map(|j| 0.2 + 0.8 * ((j * 7 % n) as f32 / n as f32)).collect()
+}
+
+fn light(f: usize, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|j| if (j + f) % 3 == 0 { 1.0 } else { 0.15 })
+        .collect()
+}
+
+/// Writes the dataset: `frames` frames, optional test frames.
+pub fn make_dataset(dir: &Path, frames: usize, n_lights: usize, test: bool) -> PathBuf {
+    let rig = rig(n_lights, 32, 24);
+    let mut meta = DatasetMeta::new("synthetic");
+    meta.backgrounds = Backgrounds::PerFrame;
+    meta.provenance.origin = Some("trainer test head".into());
+    let mut w = DatasetWriter::create(dir, &rig, meta).unwrap();
+    let scene = demo_head(8, 4, 0).unwrap();
+    let wt = weights(n_lights);
+    let render = |scale: [f32; 3], bg: f32, cam: &travatar_core::rig::Camera| {
+        let mut vox = scene.voxels.clone();
+        for v in vox.chunks_mut(4) {
+            for c in 0..3 {
+                v[c] *= scale[c];
+            }
+        }
+        let vol = raymarch::Volume {
+            primitives: &scene.primitives,
+            voxels: &vox,
+            m: scene.m,
+        };
+        let r = raymarch::render(
+            cam,
+            &scene.head_pose,
+            &vol,
+            &Background::Color([bg; 3]),
+            &scene.options(),
+        )
+        .unwrap();
+        let img = LinearImage::new(cam.width, cam.height, 3, r.image.iter().map(|v| v.min(1.0)).collect()).unwrap();
+        let plate = LinearImage::filled(cam.width, cam.height, 3, bg).unwrap();
+        (img, plate)
+    };
+    let dot = |l: &[f32]| l.iter().zip(&wt).map(|(a, b)| a * b).sum::<f32>() / n_lights as f32 * 2.5;
+    for f in 0..frames {
+        let l = light(f, n_lights);
+        let s = dot(&l);
+        let bg = 0.05 + 0.05 * (f % 2) as f32;
+        w.write_frame(FrameRecord {
+            index: f as u64,
+            time: f as f64 / 30.0,
+            segment: "s".into(),
+            light: l,
+            head_pose: None,
+        })
+        .unwrap();
+        for cam in &rig.cameras {
+            let (img, plate) = render([s; 3], bg, cam);
+            w.write_image(&cam.name, f as u64, &img).unwrap();
+            w.write_background(&cam.name, f as u64, &plate).unwrap();
+        }
+    }
+    if test {
+        for t in 0..2u64 {
+            let lr = light(t as usize, n_lights);
+            let lg = light(t as usize + 1, n_lights);
+            let lb = light(t as usize + 2, n_lights);
+            let scale = [dot(&lr), dot(&lg), dot(&lb)];
+            w.write_test_frame(TestFrameRecord {
+                index: t,
+                segment: "s".into(),
+                env: if t == 0 { "studio".into() } else { "forest".into() },
+                light: RgbLight { r: lr, g: lg, b: lb },
+                head_pose: None,
+            })
+            .unwrap();
+            for cam in &rig.cameras {
+                let (img, plate) = render(scale, 0.05, cam);
+                w.write_test_image(&cam.name, t, &img).unwrap();
+                w.write_test_background(&cam.name, t, &plate).unwrap();
+            }
+        }
+    }
+    w.finish().unwrap();
+    dir.to_path_buf()
+}
+
+pub fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("travatar-fit-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+pub fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_travatar-train"))
+}
