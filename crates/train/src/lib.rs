@@ -6,6 +6,8 @@
 //! - [`train`]: `travatar-train fit`, the training loop; [`checkpoint`]: its
 //!   checkpoints; [`run`]: the run folder; [`eval`]: rendering a run with the
 //!   reference marcher and `travatar-train eval`.
+//! - [`render`]: differentiable rendering: primitive composition, the
+//!   ray-march op, image formation, ray sampling, [`render::render_batch`].
 
 pub mod loss;
 pub mod model;
@@ -13,3 +15,4 @@ pub mod checkpoint;
 pub mod eval;
 pub mod run;
 pub mod train;
+pub mod render;
