@@ -9,10 +9,10 @@
 //! - [`render`]: differentiable rendering: primitive composition, the
 //!   ray-march op, image formation, ray sampling, [`render::render_batch`].
 
-pub mod loss;
-pub mod model;
 pub mod checkpoint;
 pub mod eval;
+pub mod loss;
+pub mod model;
+pub mod render;
 pub mod run;
 pub mod train;
-pub mod render;

@@ -9,7 +9,11 @@ use travatar_train::eval::{EvalOptions, evaluate};
 use travatar_train::train::{FitOptions, Variant, fit};
 
 #[derive(Parser)]
-#[command(name = "travatar-train", version, about = "Trains and evaluates relightable volumetric head avatars (TRAvatar)")]
+#[command(
+    name = "travatar-train",
+    version,
+    about = "Trains and evaluates relightable volumetric head avatars (TRAvatar)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -32,6 +36,9 @@ enum Command {
         /// Total iterations of the run (a resume continues up to it).
         #[arg(long, default_value_t = 1000)]
         iters: u64,
+        /// Adam learning rate (default: the preset's, 1e-4 as in the paper).
+        #[arg(long)]
+        lr: Option<f64>,
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
@@ -88,6 +95,7 @@ fn run() -> anyhow::Result<i32> {
             preset,
             out,
             iters,
+            lr,
             resume,
             variant,
             seed,
@@ -112,7 +120,9 @@ fn run() -> anyhow::Result<i32> {
                     eprintln!("second interrupt: exiting without a checkpoint");
                     std::process::exit(130);
                 }
-                eprintln!("interrupt: finishing the iteration and writing a checkpoint (Ctrl-C again to abort)");
+                eprintln!(
+                    "interrupt: finishing the iteration and writing a checkpoint (Ctrl-C again to abort)"
+                );
             })?;
             let patch = match patch {
                 Some(p) => p,
@@ -123,7 +133,9 @@ fn run() -> anyhow::Result<i32> {
                         .cameras
                         .iter()
                         .map(|c| (c.width as usize, c.height as usize))
-                        .fold((usize::MAX, usize::MAX), |a, b| (a.0.min(b.0), a.1.min(b.1)));
+                        .fold((usize::MAX, usize::MAX), |a, b| {
+                            (a.0.min(b.0), a.1.min(b.1))
+                        });
                     travatar_train::train::objective::default_patch(w, h)
                 }
             };
@@ -132,6 +144,7 @@ fn run() -> anyhow::Result<i32> {
                 preset,
                 out: out.clone(),
                 iters,
+                lr,
                 resume,
                 variant,
                 seed,
@@ -152,7 +165,11 @@ fn run() -> anyhow::Result<i32> {
                 r.end,
                 r.seconds,
                 r.seconds / done.max(1) as f64,
-                if r.interrupted { ", interrupted: checkpoint written" } else { "" },
+                if r.interrupted {
+                    ", interrupted: checkpoint written"
+                } else {
+                    ""
+                },
                 out.display()
             );
             Ok(if r.interrupted { 130 } else { 0 })

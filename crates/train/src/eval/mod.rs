@@ -76,12 +76,14 @@ impl Renderer<'_> {
     ) -> Result<Vec<f32>> {
         let device = self.model.template.device();
         let res = self.encoder_res;
-        let views = Tensor::<4>::from_data(TensorData::new(views.to_vec(), [1, 3, res, res]), &device);
+        let views =
+            Tensor::<4>::from_data(TensorData::new(views.to_vec(), [1, 3, res, res]), &device);
         let n_l = self.model.appearance.n_lights;
         let light = match light {
-            ViewLight::Mono(l) => {
-                LightInput::Mono(Tensor::from_data(TensorData::new(l.to_vec(), [1, n_l]), &device))
-            }
+            ViewLight::Mono(l) => LightInput::Mono(Tensor::from_data(
+                TensorData::new(l.to_vec(), [1, n_l]),
+                &device,
+            )),
             ViewLight::Rgb(r, g, b) => {
                 let mut v = r.to_vec();
                 v.extend_from_slice(g);
@@ -118,7 +120,10 @@ impl Renderer<'_> {
             p.position = r * p.position + t;
             p.rotation = r * p.rotation;
         }
-        let voxels: Vec<f32> = tensor_vec(out.voxels()).into_iter().map(|v| v.max(0.0)).collect();
+        let voxels: Vec<f32> = tensor_vec(out.voxels())
+            .into_iter()
+            .map(|v| v.max(0.0))
+            .collect();
         let volume = Volume {
             primitives: &prims,
             voxels: &voxels,
@@ -128,21 +133,36 @@ impl Renderer<'_> {
             rotation: Mat3::IDENTITY,
             translation: self.origin,
         };
-        let img = raymarch::render(camera, &pose, &volume, &raymarch::Background::Black, &self.opts)?;
+        let img = raymarch::render(
+            camera,
+            &pose,
+            &volume,
+            &raymarch::Background::Black,
+            &self.opts,
+        )?;
         let (w, h) = (camera.width as usize, camera.height as usize);
         let bg: Vec<f32> = match background {
             Some(b) => grey_to_rgb(b),
             None => {
-                let cams = Tensor::<1, Int>::from_data(TensorData::new(vec![cam_index as i64], [1]), &device);
-                let b = self.model.background.forward(cams, [h, w]).reshape([3, w * h]);
-                let v = tensor_vec(b.swap_dims(0, 1));
-                v
+                let cams = Tensor::<1, Int>::from_data(
+                    TensorData::new(vec![cam_index as i64], [1]),
+                    &device,
+                );
+                let b = self
+                    .model
+                    .background
+                    .forward(cams, [h, w])
+                    .reshape([3, w * h]);
+                tensor_vec(b.swap_dims(0, 1))
             }
         };
         let (cg, cb) = self.model.calibration.effective();
         let cg = tensor_vec(cg);
         let cb = tensor_vec(cb);
-        let (g3, b3) = (&cg[3 * cam_index..3 * cam_index + 3], &cb[3 * cam_index..3 * cam_index + 3]);
+        let (g3, b3) = (
+            &cg[3 * cam_index..3 * cam_index + 3],
+            &cb[3 * cam_index..3 * cam_index + 3],
+        );
         let mut out = vec![0f32; 3 * w * h];
         for p in 0..w * h {
             let a = img.alpha[p];
@@ -213,7 +233,11 @@ impl Accum {
         let b = ImageView::new(target, w, h, 3)?;
         let m = compare(&a, &b, None)?;
         self.sum[0] += m.mae;
-        self.sum[1] += if m.psnr.is_finite() { m.psnr.min(100.0) } else { 100.0 };
+        self.sum[1] += if m.psnr.is_finite() {
+            m.psnr.min(100.0)
+        } else {
+            100.0
+        };
         self.sum[2] += m.ssim;
         self.images += 1;
         self.frames.insert(frame);
@@ -248,7 +272,12 @@ pub fn spread(total: usize, n: usize) -> Vec<usize> {
 }
 
 /// The background plate of a training or test frame, if the dataset has plates.
-pub fn plate(ds: &Dataset, camera: &str, frame: u64, test: bool) -> Result<Option<std::sync::Arc<LinearImage>>> {
+pub fn plate(
+    ds: &Dataset,
+    camera: &str,
+    frame: u64,
+    test: bool,
+) -> Result<Option<std::sync::Arc<LinearImage>>> {
     if ds.manifest().backgrounds == Backgrounds::None {
         return Ok(None);
     }
@@ -257,7 +286,9 @@ pub fn plate(ds: &Dataset, camera: &str, frame: u64, test: bool) -> Result<Optio
     } else {
         ds.background(camera, frame)
     };
-    Ok(Some(p.with_context(|| format!("background of camera {camera}, frame {frame}"))?))
+    Ok(Some(p.with_context(|| {
+        format!("background of camera {camera}, frame {frame}")
+    })?))
 }
 
 /// Checks a split's camera list is usable.
@@ -343,8 +374,10 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(n_work as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} images [{elapsed_precise} < {eta_precise}]")
-                .unwrap(),
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} images [{elapsed_precise} < {eta_precise}]",
+            )
+            .unwrap(),
         );
         b
     } else {
@@ -359,7 +392,14 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
             for &(ci, cam) in cams {
                 let gain = ds.manifest().gain_of(&cam.name);
                 let bg = plate(&ds, &cam.name, f.index, false)?;
-                let pred = r.render(&views, ViewLight::Mono(&f.light), cam, ci, gain, bg.as_deref())?;
+                let pred = r.render(
+                    &views,
+                    ViewLight::Mono(&f.light),
+                    cam,
+                    ci,
+                    gain,
+                    bg.as_deref(),
+                )?;
                 let gt = target_units(&*ds.image(&cam.name, f.index)?, gain);
                 acc.add(f.index, cam, &pred, &gt)?;
                 bar.inc(1);
@@ -374,10 +414,20 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
         for &(ci, cam) in &all {
             let gain = ds.manifest().gain_of(&cam.name);
             let bg = plate(&ds, &cam.name, t.index, true)?;
-            let pred = r.render(&views, ViewLight::Rgb(&l.r, &l.g, &l.b), cam, ci, gain, bg.as_deref())?;
+            let pred = r.render(
+                &views,
+                ViewLight::Rgb(&l.r, &l.g, &l.b),
+                cam,
+                ci,
+                gain,
+                bg.as_deref(),
+            )?;
             let gt = target_units(&*ds.test_image(&cam.name, t.index)?, gain);
             relight.add(t.index, cam, &pred, &gt)?;
-            per_env.entry(t.env.clone()).or_default().add(t.index, cam, &pred, &gt)?;
+            per_env
+                .entry(t.env.clone())
+                .or_default()
+                .add(t.index, cam, &pred, &gt)?;
             bar.inc(1);
         }
     }
@@ -395,7 +445,9 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
         put(format!("relight:{env}"), a);
     }
     if out.is_empty() {
-        bail!("nothing to evaluate: the run has no held-out cameras and the dataset no test frames");
+        bail!(
+            "nothing to evaluate: the run has no held-out cameras and the dataset no test frames"
+        );
     }
     let mut top = serde_json::Map::new();
     top.insert("run".into(), opts.run.display().to_string().into());

@@ -170,14 +170,8 @@ pub fn encoder_cameras(rig: &Rig, candidates: &[String]) -> Result<[String; 3]> 
         let d = dir(c);
         f.cross(d).y.atan2(f.dot(d))
     };
-    let left = cams
-        .iter()
-        .max_by(|a, b| az(a).total_cmp(&az(b)))
-        .unwrap();
-    let right = cams
-        .iter()
-        .min_by(|a, b| az(a).total_cmp(&az(b)))
-        .unwrap();
+    let left = cams.iter().max_by(|a, b| az(a).total_cmp(&az(b))).unwrap();
+    let right = cams.iter().min_by(|a, b| az(a).total_cmp(&az(b))).unwrap();
     Ok([front.name.clone(), left.name.clone(), right.name.clone()])
 }
 
@@ -185,7 +179,11 @@ pub fn encoder_cameras(rig: &Rig, candidates: &[String]) -> Result<[String; 3]> 
 /// to `res x res`, normalised to zero mean and unit standard deviation (so
 /// the light's brightness does not reach the expression code).
 pub fn encoder_view(img: &LinearImage, res: usize) -> Vec<f32> {
-    let (w, h, c) = (img.width as usize, img.height as usize, img.channels as usize);
+    let (w, h, c) = (
+        img.width as usize,
+        img.height as usize,
+        img.channels as usize,
+    );
     let side = w.min(h);
     let (x0, y0) = ((w - side) / 2, (h - side) / 2);
     let grey = |x: usize, y: usize| -> f32 {

@@ -84,8 +84,11 @@ impl CsvLog {
     }
 }
 
-/// Reads a CSV log: the header names and the rows (iteration, values).
-pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<(u64, Vec<f64>)>)> {
+/// Rows of a log: (iteration, values).
+pub type Rows = Vec<(u64, Vec<f64>)>;
+
+/// Reads a CSV log: the header names and the rows.
+pub fn read_csv(path: &Path) -> Result<(Vec<String>, Rows)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
@@ -317,7 +320,7 @@ mod tests {
         assert_eq!(rows[1].1[0], 0.1 + 1.0 / 3.0);
         assert_eq!(rows[3], (3, vec![7.0]));
         assert!(CsvLog::open(&p, &["iteration", "b"], 3).is_err());
-        plot(&h[1..].to_vec(), &rows, &dir.join("p.png")).unwrap();
+        plot(&h[1..], &rows, &dir.join("p.png")).unwrap();
         assert!(image::open(dir.join("p.png")).is_ok());
         std::fs::remove_dir_all(&dir).unwrap();
     }

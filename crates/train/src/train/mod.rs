@@ -107,6 +107,9 @@ pub struct FitOptions {
     pub out: PathBuf,
     /// Total iterations of the run (a resumed run continues up to it).
     pub iters: u64,
+    /// Adam learning rate instead of the preset's (new runs only; a resume
+    /// must give the run's or none).
+    pub lr: Option<f64>,
     /// Continue the run in `out`.
     pub resume: bool,
     /// Model variant.
@@ -150,6 +153,9 @@ fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarCo
     let preset = AvatarConfig::preset(&opts.preset)?;
     let mut c = data::config_for(preset, ds, n_mesh);
     c.appearance = opts.variant.appearance();
+    if let Some(lr) = opts.lr {
+        c.lr = lr;
+    }
     c.validate()?;
     Ok(c)
 }
@@ -160,18 +166,51 @@ fn template_tensor(v: &[Vec3], device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(flat, [v.len(), 3]), device)
 }
 
-/// Zeroes the encoder's pose head so the decoded mesh starts exactly on the
-/// fitted template (`R_head = I`, `t_head = 0` for any input).
-fn zero_pose_head(mut model: AvatarModel) -> AvatarModel {
-    let pose = &mut model.encoder.pose;
-    pose.weight = pose
+/// Zeroes a linear layer (weights and bias; still trained).
+fn zero_linear(l: &mut burn::nn::Linear) {
+    l.weight = l
         .weight
         .clone()
         .map(|w| w.zeros_like().detach().require_grad());
-    pose.bias = pose
+    l.bias = l
         .bias
         .take()
         .map(|b| b.map(|b| b.zeros_like().detach().require_grad()));
+}
+
+/// Zeroes the encoder's pose head and the mesh decoder's output layer so the
+/// decoded mesh starts exactly on the fitted template (`R_head = I`,
+/// `t_head = 0`, `dv = 0` for any input); both layers still train.
+fn zero_pose_head(mut model: AvatarModel) -> AvatarModel {
+    zero_linear(&mut model.encoder.pose);
+    zero_linear(&mut model.mesh.fc3);
+    model
+}
+
+/// Starts every voxel at a density of about half a primitive's inverse
+/// half-extent (`0.5 base_scale(n_prim)` per model unit), so a ray through
+/// one primitive gathers an alpha of about one half: the avatar starts as a
+/// visible shell on the template (the opacity decoder's last bias; its
+/// ReLU passes it). Transparent primitives would give the photometric loss
+/// little to work with at the paper's learning rate.
+fn init_opacity(mut model: AvatarModel, n_prim: usize) -> AvatarModel {
+    let v = 0.5 * travatar_core::primitives::base_scale(n_prim) as f64;
+    let fill = |t: Tensor<3>| t.zeros_like().add_scalar(v).detach().require_grad();
+    let fill1 = |t: Tensor<1>| t.zeros_like().add_scalar(v).detach().require_grad();
+    match model.opacity.net.ups.last_mut() {
+        Some(up) => {
+            if let Some(b) = up.untied_bias.take() {
+                up.untied_bias = Some(b.map(fill));
+            } else if let Some(b) = up.conv.bias.take() {
+                up.conv.bias = Some(b.map(fill1));
+            }
+        }
+        None => {
+            if let Some(b) = model.opacity.net.fc.bias.take() {
+                model.opacity.net.fc.bias = Some(b.map(fill1));
+            }
+        }
+    }
     model
 }
 
@@ -199,14 +238,20 @@ pub fn load_checkpoint(
     let n_cams = info.fingerprint.cameras.len();
     let cfg = AvatarModelConfig::from_avatar(&ckpt.meta.config, n_cams)?;
     let bad = |m: String| anyhow::anyhow!("{}: not a usable checkpoint: {m}", path.display());
-    let model_bytes = ckpt.blob("model").ok_or_else(|| bad("no model record".into()))?;
-    let record = ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes.to_vec()))
-        .map_err(|e| bad(format!("model record: {e}")))?;
-    let model = cfg
-        .init(device)
-        .try_load_record(record)
-        .map_err(|e| bad(format!("model record does not fit the run's configuration: {e}")))?;
-    let tb = ckpt.blob("template").ok_or_else(|| bad("no template".into()))?;
+    let model_bytes = ckpt
+        .blob("model")
+        .ok_or_else(|| bad("no model record".into()))?;
+    let record =
+        ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes.to_vec()))
+            .map_err(|e| bad(format!("model record: {e}")))?;
+    let model = cfg.init(device).try_load_record(record).map_err(|e| {
+        bad(format!(
+            "model record does not fit the run's configuration: {e}"
+        ))
+    })?;
+    let tb = ckpt
+        .blob("template")
+        .ok_or_else(|| bad("no template".into()))?;
     let n = ckpt.meta.config.n_mesh;
     if tb.len() != n * 12 {
         return Err(bad(format!(
@@ -223,8 +268,10 @@ pub fn load_checkpoint(
     let optim = AdamConfig::new().init();
     let optim = match ckpt.blob("optimizer") {
         Some(b) => {
-            let rec = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(b.to_vec()))
-                .map_err(|e| bad(format!("optimizer record: {e}")))?;
+            let rec = burn::optim::OptimizerRecord::from_bytes(
+                burn::tensor::Bytes::from_bytes_vec(b.to_vec()),
+            )
+            .map_err(|e| bad(format!("optimizer record: {e}")))?;
             optim.load_record(rec)
         }
         None => return Err(bad("no optimizer state".into())),
@@ -326,7 +373,8 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
     device.seed(opts.seed);
     let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
     let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
-    let model = zero_pose_head(mc.init(device)).with_template(template_tensor(&tv, device));
+    let model = init_opacity(zero_pose_head(mc.init(device)), config.n_prim)
+        .with_template(template_tensor(&tv, device));
     Ok(RunState {
         info,
         template: placed.mesh,
@@ -356,6 +404,15 @@ fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSta
             fp.frames,
             info.fingerprint.hash,
             info.fingerprint.frames
+        );
+    }
+    if let Some(lr) = opts.lr
+        && lr != info.config.lr
+    {
+        bail!(
+            "the run in {} trains with lr {}, not {lr}: an exact resume keeps the learning rate (leave --lr out)",
+            out.display(),
+            info.config.lr
         );
     }
     if info.preset != opts.preset || info.variant != opts.variant.name() {
@@ -406,15 +463,21 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         iteration,
     } = state;
     let mut objective = Objective::new(&info, &ds, &template, opts, &device)?;
-    if let Some(extra) = opts.resume.then(|| Checkpoint::load(&opts.out.join(files::CHECKPOINT))) {
+    if let Some(extra) = opts
+        .resume
+        .then(|| Checkpoint::load(&opts.out.join(files::CHECKPOINT)))
+    {
         objective.load_state(&extra?, &device)?;
     }
     let names = objective.names();
     let mut header = vec!["iteration"];
     header.extend(names.iter().copied());
     let mut csv = log::CsvLog::open(&opts.out.join(files::LOSSES), &header, iteration)?;
-    let mut timing =
-        log::CsvLog::open(&opts.out.join(files::TIMING), &["iteration", "seconds", "rays_per_s"], iteration)?;
+    let mut timing = log::CsvLog::open(
+        &opts.out.join(files::TIMING),
+        &["iteration", "seconds", "rays_per_s"],
+        iteration,
+    )?;
     let cams: Vec<usize> = info
         .train_cameras
         .iter()
@@ -447,11 +510,12 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
     let mut last = Vec::new();
     let mut it = iteration;
     let mut interrupted = false;
-    let save = |model: &AvatarModel, optim: &ModuleOptimizer, obj: &Objective, it: u64| -> Result<()> {
-        let ck = make_checkpoint(model, optim, &info, it, obj.state_blobs()?)?;
-        ck.save(&opts.out.join(files::CHECKPOINT))?;
-        Ok(())
-    };
+    let save =
+        |model: &AvatarModel, optim: &ModuleOptimizer, obj: &Objective, it: u64| -> Result<()> {
+            let ck = make_checkpoint(model, optim, &info, it, obj.state_blobs()?)?;
+            ck.save(&opts.out.join(files::CHECKPOINT))?;
+            Ok(())
+        };
     while it < total {
         if opts.stop.load(Ordering::SeqCst) {
             interrupted = true;
@@ -473,7 +537,11 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         last = row.values.clone();
         it += 1;
         bar.set_position(it);
-        bar.set_message(format!("{}  {:.0} rays/s", row.summary(&names), rays_per_it / secs.max(1e-9)));
+        bar.set_message(format!(
+            "{}  {:.0} rays/s",
+            row.summary(&names),
+            rays_per_it / secs.max(1e-9)
+        ));
         if opts.checkpoint_every > 0 && it % opts.checkpoint_every == 0 && it < total {
             csv.flush()?;
             save(&model, &optim, &objective, it)?;

@@ -35,7 +35,9 @@ use crate::loss::{
     mask_weights, primitive_face_weight, total_loss,
 };
 use crate::model::{AvatarInputs, AvatarModel, LightInput};
-use crate::render::{ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays};
+use crate::render::{
+    ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays,
+};
 use crate::run::RunInfo;
 
 /// The logged values of one step, in [`Objective::names`] order.
@@ -114,8 +116,17 @@ impl Objective {
             )?,
             _ => None,
         };
+        let origin = glam::DVec3::from(info.template.origin).as_vec3();
         let laplacian = if c.loss.laplacian > 0.0 {
-            Some(LaplacianLoss::from_mesh(template, &LaplacianConfig::new(), device)?)
+            // The loss measures model units x volradius, so its neutral must
+            // be the model's template in mm: the placed mesh less the origin.
+            let mut local = template.clone();
+            local.positions.iter_mut().for_each(|p| *p -= origin);
+            Some(LaplacianLoss::from_mesh(
+                &local,
+                &LaplacianConfig::new(),
+                device,
+            )?)
         } else {
             None
         };
@@ -135,7 +146,13 @@ impl Objective {
         };
         let patch = opts.patch;
         let disc = (patch > 0 && c.loss.gan > 0.0).then(|| {
-            let layers = if patch >= 32 { 3 } else if patch >= 16 { 2 } else { 1 };
+            let layers = if patch >= 32 {
+                3
+            } else if patch >= 16 {
+                2
+            } else {
+                1
+            };
             let width = if c.decoder_width >= 256 { 64 } else { 16 };
             (
                 PatchDiscriminatorConfig::new()
@@ -155,7 +172,11 @@ impl Objective {
         if set.laplacian.is_some() {
             names.push("laplacian");
         }
-        for (n, w) in [("prim_rt", c.loss.prim_rt), ("volume", c.loss.volume), ("kld", c.loss.kld)] {
+        for (n, w) in [
+            ("prim_rt", c.loss.prim_rt),
+            ("volume", c.loss.volume),
+            ("kld", c.loss.kld),
+        ] {
             if w > 0.0 {
                 names.push(n);
             }
@@ -165,14 +186,18 @@ impl Objective {
         }
         let ds = Arc::new(Dataset::open(ds.dir())?);
         Ok(Objective {
-            ds_frames: ds.frames().iter().map(|f| (f.index, f.light.clone())).collect(),
+            ds_frames: ds
+                .frames()
+                .iter()
+                .map(|f| (f.index, f.light.clone()))
+                .collect(),
             encoder: info.encoder_cameras.clone(),
             res: c.encoder_res,
             n_lights: c.n_lights,
             z_dim: c.z_dim,
             rays: c.rays_per_image,
             patch,
-            origin: glam::DVec3::from(info.template.origin).as_vec3(),
+            origin,
             layout: LayoutTensors::new(&layout, device),
             render: RenderOptions::from_avatar(c),
             set,
@@ -200,7 +225,13 @@ impl Objective {
         if self.views.len() >= 4096 {
             self.views.clear();
         }
-        let v = Arc::new(encoder_views(&self.ds, &self.encoder, frame, self.res, false)?);
+        let v = Arc::new(encoder_views(
+            &self.ds,
+            &self.encoder,
+            frame,
+            self.res,
+            false,
+        )?);
         self.views.insert(frame, v.clone());
         Ok(v)
     }
@@ -328,7 +359,11 @@ impl Objective {
         let target = rendered.target.clone().narrow(1, 0, r).reshape([b * r, 3]);
         let patches = (self.patch > 0).then(|| {
             let p = self.patch;
-            let img = |t: Tensor<3>| t.narrow(1, r, p * p).reshape([b, p, p, 3]).permute([0, 3, 1, 2]);
+            let img = |t: Tensor<3>| {
+                t.narrow(1, r, p * p)
+                    .reshape([b, p, p, 3])
+                    .permute([0, 3, 1, 2])
+            };
             PatchPair {
                 pred: img(rendered.color.clone()),
                 target: img(rendered.target.clone()),
@@ -371,7 +406,8 @@ impl Objective {
 
     /// Steps the discriminator on the last step's patches; returns its loss.
     pub fn after_step(&mut self, _model: &AvatarModel, _batch: &Batch) -> Result<Option<f64>> {
-        let (Some((disc, optim)), Some((real, fake))) = (self.disc.take(), self.last_patches.take())
+        let (Some((disc, optim)), Some((real, fake))) =
+            (self.disc.take(), self.last_patches.take())
         else {
             return Ok(None);
         };
@@ -408,17 +444,22 @@ impl Objective {
         let Some((disc, optim)) = self.disc.take() else {
             return Ok(());
         };
-        let (Some(d), Some(o)) = (ckpt.blob("discriminator"), ckpt.blob("discriminator_optimizer"))
-        else {
+        let (Some(d), Some(o)) = (
+            ckpt.blob("discriminator"),
+            ckpt.blob("discriminator_optimizer"),
+        ) else {
             anyhow::bail!("the checkpoint has no discriminator state, but the run trains one");
         };
-        let rec = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(d.to_vec()))
-            .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
+        let rec =
+            burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(d.to_vec()))
+                .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
         let disc = disc
             .try_load_record(rec)
             .map_err(|e| anyhow::anyhow!("discriminator record: {e}"))?;
-        let rec = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(o.to_vec()))
-            .map_err(|e| anyhow::anyhow!("discriminator optimizer record: {e}"))?;
+        let rec = burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(
+            o.to_vec(),
+        ))
+        .map_err(|e| anyhow::anyhow!("discriminator optimizer record: {e}"))?;
         self.disc = Some((disc, optim.load_record(rec)));
         Ok(())
     }

@@ -8,11 +8,11 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
+use travatar_core::dataset::Dataset;
 use travatar_core::mesh::Mesh;
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::{DEFAULT_DT, MarchOptions};
 use travatar_core::scene::linear_to_srgb;
-use travatar_core::dataset::Dataset;
 
 use super::data::encoder_views;
 use crate::eval::{Renderer, ViewLight, plate, target_units};
@@ -55,14 +55,32 @@ pub fn write(
         encoder_res: info.config.encoder_res,
     };
     let frame = &ds.frames()[0];
-    let views = encoder_views(ds, &info.encoder_cameras, frame.index, info.config.encoder_res, false)?;
+    let views = encoder_views(
+        ds,
+        &info.encoder_cameras,
+        frame.index,
+        info.config.encoder_res,
+        false,
+    )?;
     let mut rows: Vec<(usize, usize, Vec<u8>)> = Vec::new();
     for name in preview_cameras(info) {
-        let ci = ds.rig().cameras.iter().position(|c| c.name == name).unwrap();
+        let ci = ds
+            .rig()
+            .cameras
+            .iter()
+            .position(|c| c.name == name)
+            .unwrap();
         let cam = &ds.rig().cameras[ci];
         let gain = ds.manifest().gain_of(&name);
         let bg = plate(ds, &name, frame.index, false)?;
-        let pred = r.render(&views, ViewLight::Mono(&frame.light), cam, ci, gain, bg.as_deref())?;
+        let pred = r.render(
+            &views,
+            ViewLight::Mono(&frame.light),
+            cam,
+            ci,
+            gain,
+            bg.as_deref(),
+        )?;
         let gt = target_units(&*ds.image(&name, frame.index)?, gain);
         let (w, h) = (cam.width as usize, cam.height as usize);
         let mut row = vec![0u8; 3 * w * 3 * h];
@@ -72,7 +90,8 @@ pub fn write(
                     let k = 3 * (y * w + x) + c;
                     let vals = [gt[k], pred[k], ((gt[k] - pred[k]).abs() * 4.0).min(1.0)];
                     for (panel, v) in vals.iter().enumerate() {
-                        row[3 * (y * 3 * w + panel * w + x) + c] = (linear_to_srgb(*v) * 255.0).round() as u8;
+                        row[3 * (y * 3 * w + panel * w + x) + c] =
+                            (linear_to_srgb(*v) * 255.0).round() as u8;
                     }
                 }
             }
@@ -87,7 +106,11 @@ pub fn write(
         for y in 0..*h {
             for x in 0..*w {
                 let k = 3 * (y * w + x);
-                img.put_pixel(x as u32, (y0 + y) as u32, image::Rgb([px[k], px[k + 1], px[k + 2]]));
+                img.put_pixel(
+                    x as u32,
+                    (y0 + y) as u32,
+                    image::Rgb([px[k], px[k + 1], px[k + 2]]),
+                );
             }
         }
         y0 += h;

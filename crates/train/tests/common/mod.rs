@@ -62,12 +62,14 @@ pub fn rig(n_lights: usize, width: u32, height: u32) -> Rig {
 }
 
 fn weights(n: usize) -> Vec<f32> {
-    (0..n).map(|j| 0.2 + 0.8 * ((j * 7 % n) as f32 / n as f32)).collect()
+    (0..n)
+        .map(|j| 0.2 + 0.8 * ((j * 7 % n) as f32 / n as f32))
+        .collect()
 }
 
 fn light(f: usize, n: usize) -> Vec<f32> {
     (0..n)
-        .map(|j| if (j + f) % 3 == 0 { 1.0 } else { 0.15 })
+        .map(|j| if (j + f).is_multiple_of(3) { 1.0 } else { 0.15 })
         .collect()
 }
 
@@ -100,11 +102,18 @@ pub fn make_dataset(dir: &Path, frames: usize, n_lights: usize, test: bool) -> P
             &scene.options(),
         )
         .unwrap();
-        let img = LinearImage::new(cam.width, cam.height, 3, r.image.iter().map(|v| v.min(1.0)).collect()).unwrap();
+        let img = LinearImage::new(
+            cam.width,
+            cam.height,
+            3,
+            r.image.iter().map(|v| v.min(1.0)).collect(),
+        )
+        .unwrap();
         let plate = LinearImage::filled(cam.width, cam.height, 3, bg).unwrap();
         (img, plate)
     };
-    let dot = |l: &[f32]| l.iter().zip(&wt).map(|(a, b)| a * b).sum::<f32>() / n_lights as f32 * 2.5;
+    let dot =
+        |l: &[f32]| l.iter().zip(&wt).map(|(a, b)| a * b).sum::<f32>() / n_lights as f32 * 2.5;
     for f in 0..frames {
         let l = light(f, n_lights);
         let s = dot(&l);
@@ -132,8 +141,16 @@ pub fn make_dataset(dir: &Path, frames: usize, n_lights: usize, test: bool) -> P
             w.write_test_frame(TestFrameRecord {
                 index: t,
                 segment: "s".into(),
-                env: if t == 0 { "studio".into() } else { "forest".into() },
-                light: RgbLight { r: lr, g: lg, b: lb },
+                env: if t == 0 {
+                    "studio".into()
+                } else {
+                    "forest".into()
+                },
+                light: RgbLight {
+                    r: lr,
+                    g: lg,
+                    b: lb,
+                },
                 head_pose: None,
             })
             .unwrap();

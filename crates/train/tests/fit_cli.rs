@@ -1,0 +1,350 @@
+//! `travatar-train fit` and `eval` end to end on a tiny synthetic dataset
+//! (CPU, tiny preset): the loss falls, a resume equals the uninterrupted
+//! run row for row, corrupt checkpoints and mismatched datasets are refused,
+//! and eval prints the metrics of every split as JSON.
+
+mod common;
+
+use std::path::Path;
+use std::process::Output;
+
+use common::{bin, make_dataset, tmp};
+
+fn run(args: &[&str]) -> Output {
+    // One thread: flex's multi-threaded kernels may sum in a different order
+    // from run to run (the logged Laplacian value then differs in its last
+    // bits between any two runs, resumed or not); the resume guarantee is
+    // about the trainer's state and draws, which this isolates.
+    bin()
+        .env("RAYON_NUM_THREADS", "1")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "travatar-train {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn err(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "travatar-train {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> Output {
+    let it = iters.to_string();
+    let mut a = vec![
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        out.to_str().unwrap(),
+        "--iters",
+        &it,
+        "--quiet",
+    ];
+    a.extend_from_slice(extra);
+    ok(&a)
+}
+
+fn csv_rows(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("losses.csv"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+fn column(rows: &[String], name: &str) -> Vec<f64> {
+    let h: Vec<&str> = rows[0].split(',').collect();
+    let k = h.iter().position(|c| *c == name).unwrap();
+    rows[1..]
+        .iter()
+        .map(|r| r.split(',').nth(k).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn a_short_fit_lowers_the_loss_and_eval_reports_every_split() {
+    let data = make_dataset(&tmp("data-a"), 4, common::N_LIGHTS, true);
+    let out = tmp("run-a");
+    let t = std::time::Instant::now();
+    // The paper's lr (1e-4) needs thousands of iterations; 5e-4 shows the
+    // fall in 150.
+    fit(
+        &data,
+        &out,
+        150,
+        &[
+            "--lr",
+            "5e-4",
+            "--preview-every",
+            "150",
+            "--checkpoint-every",
+            "50",
+        ],
+    );
+    eprintln!("150 tiny iterations: {:.1} s", t.elapsed().as_secs_f64());
+    for f in [
+        "run.json",
+        "template.glb",
+        "checkpoint.bin",
+        "losses.csv",
+        "losses.png",
+        "timing.csv",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    assert!(out.join("preview/iter_0000150.png").is_file());
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(info["template"]["method"], "visual_hull");
+    assert_eq!(info["config"]["n_lights"], 16);
+    assert!(!info["held_out_cameras"].as_array().unwrap().is_empty());
+    let rows = csv_rows(&out);
+    assert_eq!(rows.len(), 151);
+    let l1 = column(&rows, "l1");
+    let first: f64 = l1[..10].iter().sum::<f64>() / 10.0;
+    let last: f64 = l1[l1.len() - 10..].iter().sum::<f64>() / 10.0;
+    assert!(last < 0.7 * first, "L1 {first} -> {last}");
+    let total = column(&rows, "total");
+    assert!(total.iter().all(|v| v.is_finite()));
+
+    let o = ok(&[
+        "eval",
+        "--run",
+        out.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let splits = v["splits"].as_object().unwrap();
+    for s in [
+        "novel_view",
+        "train_view",
+        "relight",
+        "relight:studio",
+        "relight:forest",
+    ] {
+        let m = &splits[s];
+        for k in ["mae", "psnr", "ssim"] {
+            assert!(m[k].as_f64().unwrap().is_finite(), "{s}.{k}: {m}");
+        }
+        assert!(m["frames"].as_u64().unwrap() >= 1, "{s}");
+    }
+    assert_eq!(splits["relight"]["frames"], 2);
+    assert_eq!(v["iteration"], 150);
+}
+
+#[test]
+fn a_resumed_run_equals_the_uninterrupted_one() {
+    let data = make_dataset(&tmp("data-r"), 3, common::N_LIGHTS, false);
+    let whole = tmp("run-whole");
+    let parts = tmp("run-parts");
+    // Patches of 8 px switch the GAN term and its discriminator on.
+    let common_args = ["--patch", "8", "--preview-every", "0"];
+    fit(&data, &whole, 16, &common_args);
+    fit(&data, &parts, 7, &common_args);
+    let mut args = common_args.to_vec();
+    args.push("--resume");
+    fit(&data, &parts, 16, &args);
+    let a = csv_rows(&whole);
+    let b = csv_rows(&parts);
+    assert!(
+        a[0].contains("gan") && a[0].contains("discriminator"),
+        "{}",
+        a[0]
+    );
+    assert_eq!(a.len(), 17);
+    assert_eq!(
+        a, b,
+        "the loss rows of a resumed run differ from the uninterrupted run's"
+    );
+    // Resuming a finished run does nothing and keeps the rows.
+    fit(&data, &parts, 16, &args);
+    assert_eq!(csv_rows(&parts), a);
+    // A new run into an existing one is refused.
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        parts.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(
+        e.contains("already holds a run") && e.contains("--resume"),
+        "{e}"
+    );
+
+    // A corrupt checkpoint is refused, by fit --resume and by eval.
+    let ck = parts.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 0x10;
+    std::fs::write(&ck, &bytes).unwrap();
+    let mut a2 = vec![
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        parts.to_str().unwrap(),
+        "--iters",
+        "20",
+        "--quiet",
+    ];
+    a2.extend_from_slice(&args);
+    let e = err(&a2);
+    assert!(
+        e.contains("checkpoint.bin") && e.contains("not a usable checkpoint"),
+        "{e}"
+    );
+    let e = err(&[
+        "eval",
+        "--run",
+        parts.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(e.contains("not a usable checkpoint"), "{e}");
+    std::fs::write(&ck, &bytes[..n / 3]).unwrap();
+    let e = err(&a2);
+    assert!(
+        e.contains("truncated or corrupt") || e.contains("not a usable checkpoint"),
+        "{e}"
+    );
+}
+
+#[test]
+fn mismatched_datasets_and_bad_input_are_refused() {
+    let data = make_dataset(&tmp("data-m"), 2, common::N_LIGHTS, false);
+    let out = tmp("run-m");
+    fit(&data, &out, 2, &["--preview-every", "0"]);
+    let o = out.to_str().unwrap();
+    // Another light count.
+    let other = make_dataset(&tmp("data-m8"), 2, 8, false);
+    let e = err(&[
+        "fit",
+        "--data",
+        other.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        o,
+        "--iters",
+        "4",
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(e.contains("8 lights") && e.contains("16"), "{e}");
+    let e = err(&[
+        "eval",
+        "--run",
+        o,
+        "--data",
+        other.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(e.contains("8 lights"), "{e}");
+    // The same rig with other frames: an exact resume needs the same data.
+    let more = make_dataset(&tmp("data-m3"), 3, common::N_LIGHTS, false);
+    let e = err(&[
+        "fit",
+        "--data",
+        more.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        o,
+        "--iters",
+        "4",
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(
+        e.contains("not the one the run") && e.contains("3 frames"),
+        "{e}"
+    );
+    // Other image sizes.
+    let big = tmp("data-big");
+    {
+        let rig = common::rig(common::N_LIGHTS, 40, 30);
+        let mut w = travatar_core::dataset::DatasetWriter::create(
+            &big,
+            &rig,
+            travatar_core::dataset::DatasetMeta::new("synthetic"),
+        )
+        .unwrap();
+        w.write_frame(travatar_core::dataset::FrameRecord {
+            index: 0,
+            time: 0.0,
+            segment: "s".into(),
+            light: vec![1.0; common::N_LIGHTS],
+            head_pose: None,
+        })
+        .unwrap();
+        for c in &rig.cameras {
+            let img = travatar_core::imageio::LinearImage::filled(40, 30, 3, 0.2).unwrap();
+            w.write_image(&c.name, 0, &img).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let e = err(&[
+        "eval",
+        "--run",
+        o,
+        "--data",
+        big.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(e.contains("40x30") && e.contains("32x24"), "{e}");
+    // Bad input: no dataset, no run, unknown preset, --help.
+    let e = err(&[
+        "fit",
+        "--data",
+        "/nonexistent/ds",
+        "--preset",
+        "tiny",
+        "--out",
+        o,
+        "--quiet",
+    ]);
+    assert!(e.contains("/nonexistent/ds"), "{e}");
+    let e = err(&[
+        "eval",
+        "--run",
+        "/nonexistent/run",
+        "--data",
+        data.to_str().unwrap(),
+    ]);
+    assert!(e.contains("run.json"), "{e}");
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "huge",
+        "--out",
+        o,
+    ]);
+    assert!(e.contains("huge"), "{e}");
+    for sub in ["fit", "eval"] {
+        let h = ok(&[sub, "--help"]);
+        assert!(String::from_utf8_lossy(&h.stdout).contains("--data"));
+    }
+}
