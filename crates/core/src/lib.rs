@@ -8,6 +8,7 @@
 
 pub mod config;
 pub mod dataset;
+pub mod drive;
 pub mod envmap;
 pub mod error;
 pub mod imageio;
