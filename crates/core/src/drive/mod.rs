@@ -11,7 +11,9 @@
 //!   frame.
 
 pub mod arkit;
+pub mod livelink_csv;
 
+pub use livelink_csv::{CsvClip, CsvOptions, Interpolation};
 
 /// The face at one instant: 52 ARKit blendshape weights and, where the
 /// source has them, head and eye rotations.
