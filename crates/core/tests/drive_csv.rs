@@ -444,4 +444,21 @@ mod drive {
         bad.rows.push((99, vec![0.0, 0.0, 0.0]));
         assert!(from_dataset_blendshapes(&bad, &frames, 60.0).is_err());
     }
+
+    #[test]
+    fn shipped_clip_parses() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/clips/synthetic.csv");
+        let clip = CsvClip::load(&path, &CsvOptions::default()).unwrap();
+        assert!(clip.warnings().is_empty(), "{:?}", clip.warnings());
+        assert_eq!(clip.fps(), 60.0);
+        assert!(clip.duration() > 2.0, "{}", clip.duration());
+        assert!(
+            clip.frames()
+                .iter()
+                .any(|f| f.weight("JawOpen").unwrap() > 0.3)
+        );
+        assert!(clip.frames()[0].head.is_some());
+        assert_eq!(clip.len(), 142);
+        assert!(clip.missing_channels().is_empty());
+    }
 }
