@@ -12,8 +12,10 @@
 
 pub mod arkit;
 pub mod livelink_csv;
+pub mod livelink_udp;
 
 pub use livelink_csv::{CsvClip, CsvOptions, Interpolation};
+pub use livelink_udp::{LiveLinkPacket, PacketError};
 
 /// The face at one instant: 52 ARKit blendshape weights and, where the
 /// source has them, head and eye rotations.
