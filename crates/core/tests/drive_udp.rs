@@ -1,7 +1,10 @@
-//! Live Link UDP packets: encode/decode and rejection of malformed packets.
+//! Live Link UDP packets: encode/decode, rejection of malformed packets, and
+//! a loopback receiver (127.0.0.1, ephemeral port; bounded waits).
 
+use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
 use travatar_core::drive::livelink_udp::{PACKET_VERSION, WIRE_COUNT, WIRE_NAMES};
-use travatar_core::drive::{BlendshapeFrame, LiveLinkPacket, PacketError, arkit};
+use travatar_core::drive::{BlendshapeFrame, LiveLinkPacket, LiveLinkReceiver, PacketError, arkit};
 
 /// Under `drive::` so that `cargo test -p travatar-core drive` runs them.
 mod drive {
@@ -195,5 +198,60 @@ mod drive {
         p.rate = (0, 0);
         assert_eq!(p.fps(), None);
         assert_eq!(p.seconds(), 0.0);
+    }
+
+    /// Polls `f` every 5 ms until it returns `Some`, for at most `limit`.
+    fn wait_for<T>(limit: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+        let start = Instant::now();
+        while start.elapsed() < limit {
+            if let Some(v) = f() {
+                return Some(v);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+
+    #[test]
+    fn loopback_receiver_keeps_the_newest_frame() {
+        let rx = LiveLinkReceiver::bind_addr(SocketAddr::from((Ipv4Addr::LOCALHOST, 0))).unwrap();
+        let to = rx.local_addr();
+        assert!(to.ip().is_loopback());
+        assert_ne!(to.port(), 0);
+        assert!(rx.latest().is_none());
+        let tx = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).unwrap();
+
+        // A malformed packet is counted, not fatal.
+        tx.send_to(b"not a live link packet", to).unwrap();
+        let stats = wait_for(Duration::from_secs(5), || {
+            let s = rx.stats();
+            (s.malformed >= 1).then_some(s)
+        })
+        .expect("malformed packet counted within 5 s");
+        assert!(stats.last_error.unwrap().contains("127.0.0.1"));
+        assert!(rx.latest().is_none());
+
+        // Frames arrive; the newest is kept.
+        for k in 0..5 {
+            let bytes = packet(k as f32 * 0.1).encode().unwrap();
+            tx.send_to(&bytes, to).unwrap();
+        }
+        let want = frame(0.4).weights;
+        let got = wait_for(Duration::from_secs(5), || {
+            rx.latest().filter(|f| f.weights == want)
+        })
+        .expect("newest frame within 5 s");
+        assert_eq!(got.head, Some([0.1, -0.2, 0.3]));
+        let (p, _) = rx.latest_packet().unwrap();
+        assert_eq!(p.subject_name, "iPhone");
+        let s = rx.stats();
+        assert_eq!(s.packets, 5);
+        assert_eq!(s.malformed, 1);
+        assert!(s.last_io_error.is_none());
+
+        // Dropping stops the thread (bounded by the poll interval).
+        let t = Instant::now();
+        drop(rx);
+        assert!(t.elapsed() < Duration::from_secs(2));
     }
 }

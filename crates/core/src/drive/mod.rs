@@ -13,9 +13,11 @@
 pub mod arkit;
 pub mod livelink_csv;
 pub mod livelink_udp;
+pub mod receiver;
 
 pub use livelink_csv::{CsvClip, CsvOptions, Interpolation};
 pub use livelink_udp::{LiveLinkPacket, PacketError};
+pub use receiver::{DEFAULT_PORT, LiveLinkReceiver, ReceiverStats};
 
 /// The face at one instant: 52 ARKit blendshape weights and, where the
 /// source has them, head and eye rotations.
