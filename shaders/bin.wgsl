@@ -6,7 +6,8 @@
 // primitive: its index into each covered tile's range). The order inside a
 // tile is arbitrary; the marcher sorts each ray's candidates by index.
 // A tile whose range ends past `capacity` is marked by offsets[tile + 1] >
-// capacity and its rays fall back to visiting every primitive.
+// capacity and its rays take every primitive as a candidate (still marched
+// in windows, see raymarch.wgsl).
 
 struct March {
     clip_from_model: mat4x4<f32>,
@@ -20,7 +21,7 @@ struct March {
     tiles_y: u32,
     dt: f32,
     capacity: u32,
-    _pad0: u32,
+    max_hits: u32,
     _pad1: u32,
 }
 

@@ -16,16 +16,34 @@
 // - Accum::step: new = A + a dt; c = min(new, 1) - A; rgb += rgb_s c;
 //   A += c; the ray ends at A = 1.
 // The scene's depth buffer (reverse-z) ends the ray where an opaque surface is.
-// Candidates come from the screen tiles (16 x 16 pixels) built by bin.wgsl:
-// per ray, the tile's primitives whose padded box the ray crosses within the
-// marched range are kept in index order (up to MAX_HITS).
-// KNOWN ISSUE: a ray with more than MAX_HITS candidates (or a tile whose list
-// overflowed) falls back to visiting every primitive at every step. In the
-// tests that path runs only for a few grazing rays (about 18 of 7680 pixels
-// of demo_head(16, 4)) and matches; forced for every ray (MAX_HITS = 2) it
-// did NOT match the reference on lavapipe, cause not found yet. A windowed
-// gather (halving the t range until it fits) was tried and showed the same
-// symptom, which points at the brute-force visit itself.
+//
+// Candidates come from the screen tiles (16 x 16 pixels) built by bin.wgsl,
+// or from every primitive where a tile's list overflowed. A ray is marched
+// in windows of samples, each holding at most `u.max_hits` candidates
+// (MAX_HITS, 64, unless lowered for tests): one pass over the candidates
+// keeps those whose interval holds a sample, ordered by their first sample,
+// and the window ends before the first sample of any it had to leave out;
+// the next window starts there. Inside a window the primitives holding the
+// current sample are kept in index order (the reference's active list). A
+// sample held by more than `max_hits` primitives at once is visited in
+// index-ordered chunks, one pass over the candidates per chunk. So every
+// ray visits exactly the reference's (sample, primitive) pairs, in its
+// order, with bounded private memory.
+//
+// Loop budget: lavapipe (Mesa's gallivm) gives each fragment invocation one
+// budget of 65535 loop iterations, shared by every loop of the shader
+// (nested loops included, each run of a loop costing one more), after which
+// every loop silently stops after one iteration: the pixel comes out
+// partly or not at all marched, with no error. (gallivm also runs both
+// sides of a branch under a mask, so a loop nested in another costs at
+// least one iteration per outer iteration even where no lane enters it.)
+// The marcher therefore does work proportional to the candidates and the
+// samples a ray really has: one pass over its candidates per window, over
+// only the positions still holding a sample to come, with no loop nested in
+// the scan; and per sample only the primitives holding it. Never "every
+// primitive at every step", which is what the old fallback did and what
+// lavapipe cut short (demo_head(16, 4): 256 primitives per step, out of
+// budget ~250 steps into the cube).
 
 struct March {
     clip_from_model: mat4x4<f32>,
@@ -41,7 +59,8 @@ struct March {
     tiles_y: u32,
     dt: f32,
     capacity: u32,
-    _pad0: u32,
+    // Most candidates a window holds, 1..=MAX_HITS.
+    max_hits: u32,
     _pad1: u32,
 }
 
@@ -66,7 +85,8 @@ struct Prim {
 @group(2) @binding(1) var<storage, read> tile_list: array<u32>;
 
 const TILE: u32 = 16u;
-const MAX_HITS: u32 = 64u;
+// Set by the pipeline (prepare.rs, MAX_HITS).
+const MAX_HITS: u32 = #{MAX_HITS}u;
 const FAR: f32 = 3.0e38;
 
 struct Vout {
@@ -165,9 +185,251 @@ fn visit(p: u32, x: vec3<f32>) -> bool {
     return acc_a >= 1.0;
 }
 
-var<private> hit_prim: array<u32, MAX_HITS>;
-var<private> hit_in: array<f32, MAX_HITS>;
-var<private> hit_out: array<f32, MAX_HITS>;
+// The ray, in model space: origin, 1/dir, marched range [t0, t1].
+var<private> ray_o: vec3<f32>;
+var<private> ray_dir: vec3<f32>;
+var<private> ray_inv: vec3<f32>;
+var<private> ray_t0: f32;
+var<private> ray_t1: f32;
+
+// The ray's candidates: entries [src_start, src_start + src_len) of the tile
+// list, or (src_all) primitives 0..src_len. Passes scan positions
+// [src_lo, src_hi) of them: each gather narrows it to the positions of the
+// candidates with a sample left.
+var<private> src_start: u32;
+var<private> src_len: u32;
+var<private> src_all: bool;
+var<private> src_lo: u32;
+var<private> src_hi: u32;
+
+fn source(i: u32) -> u32 {
+    if src_all {
+        return i;
+    }
+    return tile_list[src_start + i];
+}
+
+// The reference's interval of primitive p on the ray: its padded box's
+// entry and exit clipped to [t0, t1]; x > y when there is none.
+fn interval(p: u32) -> vec2<f32> {
+    let h = slab(ray_o, ray_inv, prims[p].lo.xyz, prims[p].hi.xyz);
+    if h.x > h.y {
+        return vec2<f32>(1.0, 0.0);
+    }
+    return vec2<f32>(max(h.x, ray_t0), min(h.y, ray_t1));
+}
+
+// The first sample index k >= ks whose t = k dt lies in [a, b] (the
+// reference's test, t_in <= t <= t_out, on the same f32 t), or FAR.
+fn first_sample(iv: vec2<f32>, ks: f32) -> f32 {
+    let dt = u.dt;
+    var k = max(ceil(iv.x / dt), ks);
+    if k > ks && (k - 1.0) * dt >= iv.x {
+        k -= 1.0;
+    }
+    if k * dt < iv.x {
+        k += 1.0;
+    }
+    if k * dt > iv.y {
+        return FAR;
+    }
+    return k;
+}
+
+// The window: up to max_hits candidates by first sample (w_key), with their
+// exits (w_out); act: the window slots holding the current sample, by index.
+var<private> w_prim: array<u32, MAX_HITS>;
+var<private> w_key: array<f32, MAX_HITS>;
+var<private> w_out: array<f32, MAX_HITS>;
+var<private> n_win: u32;
+var<private> act: array<u32, MAX_HITS>;
+
+// Fills the window for the samples from ks on; returns its end `cut`: the
+// window holds every candidate with a sample in [ks, cut) (FAR: all left).
+// The scan over the candidates holds no loop of its own: it stops at each
+// candidate to insert, and the insertion runs outside it (the loop budget,
+// see the top of this file: a loop nested in the scan would cost one
+// iteration per candidate scanned, entered or not).
+fn gather(ks: f32) -> f32 {
+    n_win = 0u;
+    var cut = FAR;
+    let tw = ks * u.dt;
+    var lo = src_hi;
+    var hi = src_lo;
+    var i = src_lo;
+    loop {
+        var p = 0u;
+        var key = FAR;
+        var out = 0.0;
+        var found = false;
+        for (; i < src_hi; i++) {
+            let q = source(i);
+            let iv = interval(q);
+            if iv.x > iv.y || iv.y < tw {
+                continue;
+            }
+            let k = first_sample(iv, ks);
+            if k == FAR {
+                continue;
+            }
+            lo = min(lo, i);
+            hi = i + 1u;
+            if k >= cut {
+                continue;
+            }
+            if n_win == u.max_hits && k >= w_key[n_win - 1u] {
+                // Full, and it starts no earlier than the last: left out,
+                // the window ends before its first sample.
+                cut = k;
+                continue;
+            }
+            p = q;
+            key = k;
+            out = iv.y;
+            found = true;
+            i++;
+            break;
+        }
+        if !found {
+            break;
+        }
+        var j = n_win;
+        if n_win == u.max_hits {
+            // Full: the candidate that starts last gives way.
+            cut = w_key[n_win - 1u];
+            j = n_win - 1u;
+        } else {
+            n_win++;
+        }
+        while j > 0u && w_key[j - 1u] > key {
+            w_prim[j] = w_prim[j - 1u];
+            w_key[j] = w_key[j - 1u];
+            w_out[j] = w_out[j - 1u];
+            j--;
+        }
+        w_prim[j] = p;
+        w_key[j] = key;
+        w_out[j] = out;
+    }
+    src_lo = lo;
+    src_hi = hi;
+    return cut;
+}
+
+// Marches the window's samples from s up to (not including) cut; true once
+// the ray is opaque.
+fn march_window(s: f32, cut: f32) -> bool {
+    let dt = u.dt;
+    var n_act = 0u;
+    var next = 0u;
+    var k = s;
+    loop {
+        if k >= cut {
+            return false;
+        }
+        let t = k * dt;
+        while next < n_win && w_key[next] <= k {
+            if w_out[next] >= t {
+                let p = w_prim[next];
+                var j = n_act;
+                while j > 0u && w_prim[act[j - 1u]] > p {
+                    act[j] = act[j - 1u];
+                    j--;
+                }
+                act[j] = next;
+                n_act++;
+            }
+            next++;
+        }
+        let x = ray_o + ray_dir * t;
+        var kept = 0u;
+        for (var i = 0u; i < n_act; i++) {
+            let slot = act[i];
+            if w_out[slot] < t {
+                continue;
+            }
+            act[kept] = slot;
+            kept++;
+            if visit(w_prim[slot], x) {
+                return true;
+            }
+        }
+        n_act = kept;
+        if n_act == 0u {
+            if next == n_win {
+                return false;
+            }
+            // Skip the empty stretch up to the next candidate's first sample.
+            k = max(k + 1.0, w_key[next]);
+            continue;
+        }
+        k += 1.0;
+    }
+    return false;
+}
+
+// Sample s is held by more than max_hits primitives: visits them in index
+// order, max_hits per pass over the candidates (scanned as in gather); true
+// once the ray is opaque.
+fn visit_crowded(s: f32) -> bool {
+    let t = s * u.dt;
+    let x = ray_o + ray_dir * t;
+    var lowest = 0u;
+    loop {
+        // The chunk: the lowest max_hits indices from `lowest` on.
+        var n = 0u;
+        var more = false;
+        var i = src_lo;
+        loop {
+            var p = 0u;
+            var found = false;
+            for (; i < src_hi; i++) {
+                let q = source(i);
+                if q < lowest {
+                    continue;
+                }
+                let iv = interval(q);
+                if !(iv.x <= t && t <= iv.y) {
+                    continue;
+                }
+                if n == u.max_hits {
+                    more = true;
+                    if q > w_prim[n - 1u] {
+                        continue;
+                    }
+                }
+                p = q;
+                found = true;
+                i++;
+                break;
+            }
+            if !found {
+                break;
+            }
+            var j = n;
+            if n == u.max_hits {
+                j = n - 1u;
+            } else {
+                n++;
+            }
+            while j > 0u && w_prim[j - 1u] > p {
+                w_prim[j] = w_prim[j - 1u];
+                j--;
+            }
+            w_prim[j] = p;
+        }
+        for (var k = 0u; k < n; k++) {
+            if visit(w_prim[k], x) {
+                return true;
+            }
+        }
+        if !more {
+            return false;
+        }
+        lowest = w_prim[n - 1u] + 1u;
+    }
+    return false;
+}
 
 @fragment
 fn fragment(in: Vout) -> @location(0) vec4<f32> {
@@ -195,93 +457,45 @@ fn fragment(in: Vout) -> @location(0) vec4<f32> {
             return vec4<f32>(0.0);
         }
     }
+    ray_o = o;
+    ray_dir = dir;
+    ray_inv = inv;
+    ray_t0 = t0;
+    ray_t1 = t1;
 
-    // Candidates of this pixel's tile, sorted by primitive index.
     let tile = (u32(px.x) / TILE) + (u32(px.y) / TILE) * u.tiles_x;
-    let start = tile_offsets[tile];
     let end = tile_offsets[tile + 1u];
-    var n = 0u;
-    var overflow = end > u.capacity;
-    if !overflow {
-        for (var i = start; i < end; i++) {
-            let p = tile_list[i];
-            let h = slab(o, inv, prims[p].lo.xyz, prims[p].hi.xyz);
-            let a = max(h.x, t0);
-            let b = min(h.y, t1);
-            if h.x <= h.y && a <= b {
-                if n == MAX_HITS {
-                    overflow = true;
-                    break;
-                }
-                var j = n;
-                while j > 0u && hit_prim[j - 1u] > p {
-                    hit_prim[j] = hit_prim[j - 1u];
-                    hit_in[j] = hit_in[j - 1u];
-                    hit_out[j] = hit_out[j - 1u];
-                    j--;
-                }
-                hit_prim[j] = p;
-                hit_in[j] = a;
-                hit_out[j] = b;
-                n++;
-            }
-        }
+    if end > u.capacity {
+        // The tile's list overflowed: every primitive is a candidate.
+        src_all = true;
+        src_start = 0u;
+        src_len = u.n_prim;
+    } else {
+        src_all = false;
+        src_start = tile_offsets[tile];
+        src_len = end - src_start;
     }
+    src_lo = 0u;
+    src_hi = src_len;
 
-    let dt = u.dt;
-    if overflow {
-        // Too many candidates for the list: every primitive at every step
-        // (slow, same result: the inside test is what decides).
-        var k = ceil(t0 / dt);
-        loop {
-            let t = k * dt;
-            if t > t1 {
-                break;
-            }
-            let x = o + dir * t;
-            for (var p = 0u; p < u.n_prim; p++) {
-                if visit(p, x) {
-                    return vec4<f32>(acc_rgb, acc_a);
-                }
-            }
-            k += 1.0;
-        }
-        return vec4<f32>(acc_rgb, acc_a);
-    }
-    if n == 0u {
-        return vec4<f32>(0.0);
-    }
-    var first = FAR;
-    for (var i = 0u; i < n; i++) {
-        first = min(first, hit_in[i]);
-    }
-    var k = ceil(first / dt);
+    var ks = 0.0;
     loop {
-        let t = k * dt;
-        if t > t1 {
+        let cut = gather(ks);
+        if n_win == 0u {
             break;
         }
-        let x = o + dir * t;
-        var live = false;
-        var next_in = FAR;
-        for (var i = 0u; i < n; i++) {
-            if hit_in[i] <= t && hit_out[i] >= t {
-                live = true;
-                if visit(hit_prim[i], x) {
-                    return vec4<f32>(acc_rgb, acc_a);
-                }
-            } else if hit_in[i] > t {
-                next_in = min(next_in, hit_in[i]);
-            }
-        }
-        if !live {
-            if next_in == FAR {
+        let s = w_key[0];
+        if cut <= s {
+            if visit_crowded(s) {
                 break;
             }
-            k = max(k + 1.0, ceil(next_in / dt));
+            ks = s + 1.0;
             continue;
         }
-        k += 1.0;
+        if march_window(s, cut) || cut == FAR {
+            break;
+        }
+        ks = cut;
     }
     return vec4<f32>(acc_rgb, acc_a);
 }

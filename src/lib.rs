@@ -19,7 +19,7 @@ pub mod headless;
 pub mod render;
 
 pub use avatar::{AvatarFrame, AvatarPrimitives};
-pub use render::TravatarRenderPlugin;
+pub use render::{MarchLimits, TravatarRenderPlugin};
 pub use travatar_core as core;
 pub use travatar_core::{Error, Result};
 

@@ -4,6 +4,7 @@
 //! changed (a new `Arc`) is decided at upload time
 //! ([`super::prepare::upload_avatars`]), so a frame is uploaded once per change.
 
+use super::MarchLimits;
 use crate::avatar::{AvatarFrame, AvatarPrimitives};
 use crate::coords::world_from_model;
 use bevy::math::Affine3A;
@@ -50,4 +51,12 @@ pub fn extract_avatars(
         });
     }
     out.0.sort_by_key(|a| a.entity);
+}
+
+/// Copies the main world's [`MarchLimits`] (the defaults where it has none).
+pub fn extract_limits(mut out: ResMut<MarchLimits>, limits: Extract<Option<Res<MarchLimits>>>) {
+    let want = limits.as_deref().copied().unwrap_or_default();
+    if *out != want {
+        *out = want;
+    }
 }

@@ -3,7 +3,7 @@
 //! ray-marched in the `Core3d` schedule ([`pass`]).
 //!
 //! Schedule placement:
-//! - `ExtractSchedule`: [`extract::extract_avatars`];
+//! - `ExtractSchedule`: [`extract::extract_avatars`], [`extract::extract_limits`];
 //! - `Render`: [`prepare::enable_depth_sampling`] (`PrepareViews`),
 //!   [`prepare::reset_stats`] (`Prepare`), [`prepare::upload_avatars`]
 //!   (`PrepareResources`), [`prepare::prepare_views`] (`PrepareBindGroups`);
@@ -33,6 +33,32 @@ use std::path::{Path, PathBuf};
 pub const MARCH_SHADER_PATH: &str = "embedded://travatar/shaders/raymarch.wgsl";
 /// Asset path of the tile binning (embedded in the crate).
 pub const BIN_SHADER_PATH: &str = "embedded://travatar/shaders/bin.wgsl";
+
+/// Limits of the marcher's per-ray work, a main-world resource (extracted
+/// every frame; absent: the defaults). The defaults are what to ship;
+/// lowering them changes only the speed, never the image: tests lower them
+/// to drive every ray through the windowed paths that otherwise only rays
+/// crossing many primitives take.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MarchLimits {
+    /// Most candidates one window of a ray holds, clamped to
+    /// `1..=`[`prepare::MAX_HITS`]; a ray with more is marched in several
+    /// windows.
+    pub max_hits: u32,
+    /// Entries of each (view, avatar) tile list; `None`:
+    /// [`prepare::tile_capacity`] of the primitive count. The rays of a tile
+    /// whose list does not fit take every primitive as a candidate.
+    pub tile_capacity: Option<u32>,
+}
+
+impl Default for MarchLimits {
+    fn default() -> Self {
+        MarchLimits {
+            max_hits: prepare::MAX_HITS,
+            tile_capacity: None,
+        }
+    }
+}
 
 /// Ray-marches every [`crate::AvatarPrimitives`] entity in every 3D camera.
 #[derive(Default)]
@@ -64,9 +90,13 @@ impl Plugin for TravatarRenderPlugin {
             .init_resource::<prepare::MarchUniforms>()
             .init_resource::<prepare::TileBuffers>()
             .init_resource::<prepare::MarchStats>()
+            .init_resource::<MarchLimits>()
             .init_resource::<SpecializedRenderPipelines<prepare::MarchPipelines>>()
             .add_systems(RenderStartup, prepare::init_pipelines)
-            .add_systems(ExtractSchedule, extract::extract_avatars)
+            .add_systems(
+                ExtractSchedule,
+                (extract::extract_avatars, extract::extract_limits),
+            )
             .add_systems(
                 Render,
                 (

@@ -1,6 +1,7 @@
 //! Prepare: pipelines, the avatars' GPU buffers, and per view the uniforms,
 //! tile buffers and bind groups the pass ([`super::pass`]) draws with.
 
+use super::MarchLimits;
 use super::extract::ExtractedAvatars;
 use super::{BIN_SHADER_PATH, MARCH_SHADER_PATH};
 use crate::avatar::AvatarFrame;
@@ -15,6 +16,7 @@ use bevy::render::render_resource::binding_types::{
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use bevy::render::view::{ExtractedView, Msaa, ViewDepthTexture, ViewTarget};
+use bevy::shader::ShaderDefVal;
 use std::borrow::Cow;
 use std::sync::Arc;
 use travatar_core::raymarch::DEFAULT_DT;
@@ -23,6 +25,9 @@ use travatar_core::raymarch::sample::LocalMap;
 
 /// Screen tile side of the binning, pixels (`TILE` in the shaders).
 pub const TILE: u32 = 16;
+/// Capacity of a ray's candidate window in the marcher (its private arrays;
+/// the shader def `MAX_HITS`); [`MarchLimits::max_hits`] may lower the limit.
+pub const MAX_HITS: u32 = 64;
 /// Workgroup size of the per-primitive binning passes.
 pub const BIN_WORKGROUP: u32 = 64;
 
@@ -52,8 +57,8 @@ pub struct MarchUniform {
     pub dt: f32,
     /// Entries of the tile list.
     pub capacity: u32,
-    /// Padding.
-    pub _pad0: u32,
+    /// Most candidates one window of a ray holds, `1..=MAX_HITS`.
+    pub max_hits: u32,
     /// Padding.
     pub _pad1: u32,
 }
@@ -118,11 +123,10 @@ impl SpecializedRenderPipeline for MarchPipelines {
 
     fn specialize(&self, key: MarchKey) -> RenderPipelineDescriptor {
         let ms = key.samples > 1;
-        let shader_defs = if ms {
-            vec!["MULTISAMPLED".into()]
-        } else {
-            vec![]
-        };
+        let mut shader_defs = vec![ShaderDefVal::UInt("MAX_HITS".into(), MAX_HITS)];
+        if ms {
+            shader_defs.push("MULTISAMPLED".into());
+        }
         // Premultiplied "over": out = src + (1 - src_alpha) dst.
         let over = BlendComponent {
             src_factor: BlendFactor::One,
@@ -396,6 +400,7 @@ pub fn prepare_views(
     cache: Res<PipelineCache>,
     mut uniforms: ResMut<MarchUniforms>,
     mut tiles: ResMut<TileBuffers>,
+    limits: Res<MarchLimits>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
 ) {
@@ -430,8 +435,10 @@ pub fn prepare_views(
                 tiles_x,
                 tiles_y,
                 dt: DEFAULT_DT,
-                capacity: tile_capacity(g.n_prim),
-                _pad0: 0,
+                capacity: limits
+                    .tile_capacity
+                    .unwrap_or_else(|| tile_capacity(g.n_prim)),
+                max_hits: limits.max_hits.clamp(1, MAX_HITS),
                 _pad1: 0,
             };
             let dist = (a.world_from_model.transform_point3(g.centre) - Vec3::from(cam)).length();
