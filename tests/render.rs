@@ -8,12 +8,15 @@ use bevy::math::DVec3;
 use bevy::prelude::*;
 use common::*;
 use std::time::Duration;
-use travatar::AvatarPrimitives;
 use travatar::coords::mm_to_bevy;
 use travatar::core::primitives::{Primitive, aabb_of, rodrigues};
+use travatar::core::raymarch::bvh::{Bvh, Hit};
+use travatar::core::raymarch::camera::{camera_rays, cube_bounds, safe_recip, to_model};
+use travatar::core::raymarch::sample::LocalMap;
 use travatar::core::raymarch::{self, Background, HeadPose, Rendered, look_at, voxels_len};
 use travatar::core::rig::Camera as RigCamera;
 use travatar::core::scene::{Scene, demo_camera, demo_head};
+use travatar::{AvatarPrimitives, MarchLimits};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 const MEAN_TOL: f32 = 1.0 / 255.0;
@@ -28,9 +31,11 @@ fn spawn_avatar(app: &mut App, scene: &Scene) -> Entity {
     app.world_mut().spawn((prims, transform)).id()
 }
 
-/// Renders `scene` through `cam` on the GPU over a constant background.
-fn gpu_render(scene: &Scene, cam: &RigCamera, bg: [f32; 3]) -> Vec<f32> {
+/// Renders `scene` through `cam` on the GPU over a constant background,
+/// with the marcher's limits set.
+fn gpu_render_with(scene: &Scene, cam: &RigCamera, bg: [f32; 3], limits: MarchLimits) -> Vec<f32> {
     let mut app = app();
+    app.insert_resource(limits);
     let image = target(&mut app, cam.width, cam.height);
     let sink = spawn_camera(&mut app, cam, image, bg, 0);
     spawn_avatar(&mut app, scene);
@@ -94,9 +99,13 @@ fn random_boxes(seed: u64, n: usize, m: usize, sigma: f32) -> Scene {
 }
 
 fn compare(name: &str, scene: &Scene, cam: &RigCamera) {
+    compare_with(name, scene, cam, MarchLimits::default());
+}
+
+fn compare_with(name: &str, scene: &Scene, cam: &RigCamera, limits: MarchLimits) {
     let bg = scene.background.unwrap();
     let want = reference(scene, cam, &Background::Color(bg));
-    let got = gpu_render(scene, cam, bg);
+    let got = gpu_render_with(scene, cam, bg, limits);
     let (mean, max) = diff(&got, &want.image);
     let covered = want.alpha.iter().filter(|a| **a > 0.0).count();
     eprintln!(
@@ -155,6 +164,121 @@ fn wgsl_marcher_matches_the_reference_on_random_overlapping_boxes() {
             &cam,
         );
     }
+}
+
+/// Per camera ray, from the reference's BVH: how many primitive boxes it
+/// crosses (its candidates), and the most boxes holding one of its samples.
+fn candidates(scene: &Scene, cam: &RigCamera) -> Vec<(usize, usize)> {
+    let opts = scene.options();
+    let maps: Vec<LocalMap> = scene.primitives.iter().map(LocalMap::new).collect();
+    let bvh = Bvh::build(&maps);
+    let mut hits: Vec<Hit> = Vec::new();
+    camera_rays(cam)
+        .iter()
+        .map(|r| {
+            let ray = to_model(r, &scene.head_pose, opts.volradius);
+            let Some((t0, t1)) = cube_bounds(&ray) else {
+                return (0, 0);
+            };
+            hits.clear();
+            bvh.gather(ray.origin, safe_recip(ray.dir), t0, t1, &mut hits);
+            // Boxes per sample k dt, by a difference array over k.
+            let k0 = (t0 / opts.dt).ceil() as i64;
+            let mut per = vec![0i32; ((t1 / opts.dt) as i64 - k0 + 2).max(1) as usize];
+            for h in &hits {
+                let a = ((h.t_in / opts.dt).ceil() as i64 - k0).max(0) as usize;
+                let b = ((h.t_out / opts.dt).floor() as i64 - k0 + 1).max(0) as usize;
+                if a < b && b < per.len() {
+                    per[a] += 1;
+                    per[b] -= 1;
+                }
+            }
+            let (mut run, mut most) = (0i32, 0i32);
+            for d in per {
+                run += d;
+                most = most.max(run);
+            }
+            (hits.len(), most as usize)
+        })
+        .collect()
+}
+
+/// The marcher lowered to `max_hits` candidates per window (and optionally
+/// tile lists of `tile_capacity` entries) against the reference: the
+/// windowed and crowded-sample paths, which at the default limits only rays
+/// crossing many primitives take, for nearly every ray.
+fn compare_forced(name: &str, scene: &Scene, cam: &RigCamera, max_hits: u32, cap: Option<u32>) {
+    let per_ray = candidates(scene, cam);
+    let hit = per_ray.iter().filter(|c| c.0 > 0).count();
+    let windowed = per_ray.iter().filter(|c| c.0 > max_hits as usize).count();
+    let crowded = per_ray.iter().filter(|c| c.1 > max_hits as usize).count();
+    let most = per_ray.iter().map(|c| c.0).max().unwrap_or(0);
+    eprintln!(
+        "{name}: {hit} rays cross a box (up to {most}); more than {max_hits} candidates: \
+         {windowed}; a sample in more than {max_hits} boxes: {crowded}"
+    );
+    assert!(
+        windowed * 10 > hit * 8 && crowded * 2 > hit,
+        "{name}: too few rays overflow"
+    );
+    compare_with(
+        name,
+        scene,
+        cam,
+        MarchLimits {
+            max_hits,
+            tile_capacity: cap,
+        },
+    );
+}
+
+#[test]
+fn the_windowed_march_matches_the_reference_when_every_ray_overflows() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for seed in [1u64, 7] {
+        let mut scene = demo_head(16, 4, seed).unwrap();
+        scene.head_pose = HeadPose {
+            rotation: Mat3::from_rotation_y(0.3 * seed as f32) * Mat3::from_rotation_x(0.1),
+            translation: Vec3::new(5.0, -10.0, 20.0),
+        };
+        let cam = demo_camera(96, 80);
+        compare_forced(
+            &format!("demo_head(16, 4, {seed}), max_hits 2"),
+            &scene,
+            &cam,
+            2,
+            None,
+        );
+    }
+    let scene = random_boxes(11, 12, 3, 12.0);
+    let cam = look_at(
+        "boxes",
+        80,
+        72,
+        150.0,
+        DVec3::new(250.0, 120.0, 600.0),
+        DVec3::ZERO,
+        DVec3::Y,
+    );
+    compare_forced("random boxes seed 11, max_hits 2", &scene, &cam, 2, None);
+}
+
+#[test]
+fn every_tile_overflowing_still_matches_the_reference() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let scene = demo_head(16, 4, 3).unwrap();
+    let cam = demo_camera(96, 80);
+    // No tile list fits: every ray takes all primitives as candidates. (With
+    // max_hits 2 as well, a few grazing rays, rescanning all 256 primitives
+    // at almost every sample, run out of lavapipe's loop budget: see
+    // raymarch.wgsl.)
+    compare_forced(
+        "demo_head(16, 4, 3), no tile lists, max_hits 4",
+        &scene,
+        &cam,
+        4,
+        Some(0),
+    );
 }
 
 /// An unlit box mesh (Bevy metres) given its centre and side in millimetres.
