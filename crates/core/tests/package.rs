@@ -131,13 +131,16 @@ fn zip_round_trip() {
         assert_eq!(back, p);
         let mesh = back.template_mesh().unwrap();
         assert_eq!(mesh.n_vertices(), p.manifest.config.n_mesh);
-        // Overwriting is atomic and leaves no temporary file.
+        // Overwriting is atomic and leaves no temporary file of its own (the
+        // folder is shared with tests running in parallel, so only this
+        // package's temporary name counts).
         p.write(&path, PackageForm::Zip).unwrap();
         let dir = path.parent().unwrap();
+        let own = format!(".{}.tmp-", path.file_name().unwrap().to_string_lossy());
         let stray: Vec<_> = std::fs::read_dir(dir)
             .unwrap()
             .filter_map(|e| e.ok())
-            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&own))
             .collect();
         assert!(stray.is_empty(), "{stray:?}");
         // The ONNX files are stored, the manifest deflated.
