@@ -128,6 +128,16 @@ pub struct AvatarConfig {
     pub rays_per_image: usize,
     /// Images (frame, camera pairs) per step.
     pub batch_size: usize,
+    /// The capture's mean radiance per unit of mean light intensity, which
+    /// scales the appearance decoder's output so that its networks work with
+    /// values of order one (as MVP's `25 x + 100` in 0..255 units). 1 in the
+    /// presets; a new fit measures it from its dataset.
+    #[serde(default = "unit_radiance")]
+    pub radiance_per_light: f32,
+}
+
+fn unit_radiance() -> f32 {
+    1.0
 }
 
 impl AvatarConfig {
@@ -158,6 +168,7 @@ impl AvatarConfig {
             lr: 1e-4,
             rays_per_image: 384 * 384,
             batch_size: 6,
+            radiance_per_light: 1.0,
         }
     }
 
@@ -197,6 +208,7 @@ impl AvatarConfig {
             lr: 1e-4,
             rays_per_image: 4096,
             batch_size: 1,
+            radiance_per_light: 1.0,
         }
     }
 
@@ -225,6 +237,7 @@ impl AvatarConfig {
             lr: 1e-4,
             rays_per_image: 64,
             batch_size: 2,
+            radiance_per_light: 1.0,
         }
     }
 

@@ -14,6 +14,7 @@
 pub mod checkpoint;
 pub mod eval;
 pub mod export;
+pub mod expression;
 pub mod loss;
 pub mod model;
 pub mod render;

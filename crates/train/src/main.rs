@@ -6,6 +6,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 use travatar_train::eval::{EvalOptions, evaluate};
+use travatar_train::export::run::{ExportOptions, export_run};
+use travatar_train::expression::{ExpressionOptions, fit_expression};
 use travatar_train::train::{FitOptions, Variant, fit};
 
 #[derive(Parser)]
@@ -39,6 +41,14 @@ enum Command {
         /// Adam learning rate (default: the preset's, 1e-4 as in the paper).
         #[arg(long)]
         lr: Option<f64>,
+        /// Override a loss weight of the preset, NAME=VALUE (l1, vgg, gan,
+        /// laplacian, prim_rt, volume, kld); repeatable; new runs only.
+        #[arg(long = "weight", value_name = "NAME=VALUE")]
+        weights: Vec<String>,
+        /// Iterations at the start in which only the appearance, colour
+        /// calibration and background learn (geometry frozen).
+        #[arg(long, default_value_t = 300)]
+        warmup: u64,
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
@@ -65,6 +75,47 @@ enum Command {
         /// (default: from the image size, up to 64; 0: no patches).
         #[arg(long)]
         patch: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Writes a run's avatar package (.travatar: decoders.onnx, manifest.json,
+    /// template.glb, expression.onnx when `expression` was run).
+    Export {
+        /// Run folder written by `fit`.
+        #[arg(long)]
+        run: PathBuf,
+        /// The package to write (a folder when the name has no extension).
+        #[arg(long)]
+        out: PathBuf,
+        /// Dataset (default: the run's).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Expression codes in the package's bank, spread over the frames.
+        #[arg(long, default_value_t = 16)]
+        bank: usize,
+    },
+    /// Fits the blendshapes -> z MLP of a run (ARKit's 52 names) and adds it
+    /// to the run folder; prints the held-out error as JSON.
+    Expression {
+        /// Run folder written by `fit`.
+        #[arg(long)]
+        run: PathBuf,
+        /// Dataset with blendshapes.csv.
+        #[arg(long)]
+        data: PathBuf,
+        /// Hidden width of the 3-layer MLP.
+        #[arg(long, default_value_t = 128)]
+        hidden: usize,
+        /// Full-batch Adam steps.
+        #[arg(long, default_value_t = 2000)]
+        steps: usize,
+        /// Adam learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
+        /// Seed of the initialisation.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -96,6 +147,8 @@ fn run() -> anyhow::Result<i32> {
             out,
             iters,
             lr,
+            weights,
+            warmup,
             resume,
             variant,
             seed,
@@ -145,6 +198,8 @@ fn run() -> anyhow::Result<i32> {
                 out: out.clone(),
                 iters,
                 lr,
+                weights,
+                warmup,
                 resume,
                 variant,
                 seed,
@@ -187,6 +242,51 @@ fn run() -> anyhow::Result<i32> {
                 progress: !quiet,
             })?;
             println!("{}", serde_json::to_string_pretty(&v)?);
+            Ok(0)
+        }
+        Command::Export {
+            run,
+            out,
+            data,
+            bank,
+        } => {
+            let p = export_run(&ExportOptions {
+                run,
+                data,
+                out: out.clone(),
+                bank,
+            })?;
+            eprintln!(
+                "wrote {} ({} expression codes{})",
+                out.display(),
+                p.manifest.expression_bank.len(),
+                if p.manifest.expression.is_some() {
+                    ", expression.onnx"
+                } else {
+                    ""
+                }
+            );
+            Ok(0)
+        }
+        Command::Expression {
+            run,
+            data,
+            hidden,
+            steps,
+            lr,
+            seed,
+            quiet,
+        } => {
+            let r = fit_expression(&ExpressionOptions {
+                run,
+                data,
+                hidden,
+                steps,
+                lr,
+                seed,
+                progress: !quiet,
+            })?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
             Ok(0)
         }
     }

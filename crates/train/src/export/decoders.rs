@@ -16,6 +16,7 @@
 //!                   F_lin^{i+1} = ConvT_nobias(F_lin^i * (F_nlin^i + 1))
 //!                   F_nlin^{i+1} = LeakyRelu(UpConv(F_nlin^i))
 //!             nl:   the opacity structure on Concat(z, view_dir, light)
+//!             both: radiance * (slab + base * MatMul(light, 1/n_lights))
 //!             slab -> voxels                             -> rgb [B, n_prim, m^3, 3]
 //! ```
 //!
@@ -190,7 +191,14 @@ fn appearance(
     let a = &model.appearance;
     let slope = LEAKY_SLOPE;
     let c0 = a.c0 as i64;
-    match &a.light_fc {
+    // A * mean(l): the mean as a MatMul with a constant column (linear in l).
+    let n = a.n_lights;
+    let column = g.constant(&[n, 1], &vec![1.0 / n as f32; n]);
+    let mean = g.matmul(light, column);
+    let mean = g.reshape(mean, &[0, 1, 1, 1]);
+    let albedo = weight(g, "appearance.base", a.base.val())?;
+    let base = g.mul(albedo, mean);
+    let slab = match &a.light_fc {
         Some(light_fc) => {
             let x = g.concat(&[z, view], 1);
             let h = linear(g, x, &a.fc, "appearance.fc")?;
@@ -209,7 +217,7 @@ fn appearance(
                     nlin = lrelu(g, u, slope);
                 }
             }
-            Ok(lin)
+            lin
         }
         None => {
             let x = g.concat(&[z, view, light], 1);
@@ -223,9 +231,12 @@ fn appearance(
                     h = lrelu(g, h, slope);
                 }
             }
-            Ok(h)
+            h
         }
-    }
+    };
+    let sum = g.add(slab, base);
+    let scale = g.scalar(a.radiance);
+    Ok(g.mul(sum, scale))
 }
 
 /// The bytes of `decoders.onnx`.

@@ -24,6 +24,7 @@
 pub mod decoders;
 pub mod layers;
 pub mod mlp;
+pub mod run;
 
 pub use decoders::{check_model, decoders_model, decoders_onnx};
 pub use mlp::{Mlp, expression_onnx};

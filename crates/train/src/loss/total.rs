@@ -59,6 +59,10 @@ pub struct LossSet {
     /// Clip rendered values to `[0, clip_max]` before the image losses
     /// (`None`: no clipping).
     pub clip_max: Option<f32>,
+    /// L1 is measured on colours times this: the paper's (MVP's) weights are
+    /// for errors in 0..255 image units, so a run sets it to `255 x` the
+    /// dataset's mean camera gain (linear radiance -> stored 0..255 units).
+    pub image_scale: f32,
     /// The perceptual loss (`None` when no weight file was given).
     pub vgg: Option<VggLoss>,
     /// The GAN objective.
@@ -74,11 +78,12 @@ pub struct LossSet {
 }
 
 impl Default for LossSet {
-    /// Clipping at 1 (linear values of the dataset's images), LSGAN, the
-    /// default forms, and no VGG, Laplacian or primitive weights.
+    /// Clipping at 1, an image scale of 1, LSGAN, the default forms, and
+    /// no VGG, Laplacian or primitive weights.
     fn default() -> Self {
         LossSet {
             clip_max: Some(1.0),
+            image_scale: 1.0,
             vgg: None,
             gan: GanKind::default(),
             laplacian: None,
@@ -166,7 +171,13 @@ pub fn total_loss(
     if weights.l1 != 0.0
         && let Some(r) = inputs.rays
     {
-        let l = l1_loss(clip(r.pred), r.target, r.mono, r.weight);
+        let s = set.image_scale;
+        let l = l1_loss(
+            clip(r.pred).mul_scalar(s),
+            r.target.mul_scalar(s),
+            r.mono,
+            r.weight,
+        );
         terms.push((Term::L1, weights.l1, l));
     }
     if let Some(p) = inputs.patches {

@@ -11,8 +11,20 @@
 //! linear branch (l; no bias, no activation):
 //!   F_lin^0      = Linear_nobias(l) -> [C_0, 4, 4]
 //!   F_lin^{i+1}  = ConvT_nobias(F_lin^i * (F_nlin^i + 1))     i = 0 .. n-1
-//! rgb slab       = F_lin^n   [3 m, k m, k m]
+//! rgb slab       = s (F_lin^n + A * mean(l))   [3 m, k m, k m]
 //! ```
+//!
+//! `A` (`base`, one value per slab pixel and channel, starting at 1) is an
+//! albedo-like term times the mean light intensity, and `s`
+//! (`AvatarConfig::radiance_per_light`, measured from the capture) a
+//! constant scale: both keep the output linear in `l` with no bias. They
+//! make the avatar start lit with the capture's brightness rather than
+//! black: with the branch's zero-mean initial output alone the render
+//! started dark, and the fastest way down the photometric loss was then to
+//! make the primitives transparent (measured: the small fit collapsed to an
+//! empty render within 200 iterations). MVP's `relu(25 x + 100)` does the
+//! same job for its non-linear decoder; the `nl` variant gets the same term
+//! and scale so that both start alike.
 //!
 //! Every operation on the light path is linear in `l` (matrix products and
 //! multiplication by features that do not depend on `l`), so
@@ -27,6 +39,7 @@
 //! The slab `[3 m, k m, k m]` is reshaped by [`slab_to_grid`] (channel
 //! `c m^3 + (z m + y) m + x`; the layout is documented in [`super::layers`]).
 
+use burn::module::Param;
 use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
@@ -59,6 +72,9 @@ pub struct AppearanceDecoderConfig {
     /// `Ours` (linear light branch) or `Nl` (light concatenated to the input).
     #[config(default = "AppearanceVariant::Ours")]
     pub variant: AppearanceVariant,
+    /// `s`, the output scale (the capture's radiance per unit of mean light).
+    #[config(default = 1.0)]
+    pub radiance: f32,
 }
 
 /// The appearance decoder; see the module docs.
@@ -78,6 +94,10 @@ pub struct AppearanceDecoder {
     pub m: usize,
     /// Light vector length.
     pub n_lights: usize,
+    /// `A`, `[1, 3 m, k m, k m]`, starting at 1 (see the module docs).
+    pub base: Param<Tensor<4>>,
+    /// `s`, the constant output scale.
+    pub radiance: f32,
 }
 
 impl AppearanceDecoderConfig {
@@ -92,6 +112,7 @@ impl AppearanceDecoderConfig {
         let mut ch = travatar_core::config::decoder_widths(self.width, self.min_width, n);
         ch.push(3 * self.m);
         let c0 = ch[0];
+        let base = Param::from_tensor(Tensor::ones([1, 3 * self.m, slab, slab], device));
         let up = |i: usize| {
             UpConvConfig::new([ch[i], ch[i + 1]], 8 << i)
                 .with_untied(self.untied_bias)
@@ -118,6 +139,8 @@ impl AppearanceDecoderConfig {
                 c0,
                 m: self.m,
                 n_lights: self.n_lights,
+                base: base.clone(),
+                radiance: self.radiance,
             },
             AppearanceVariant::Nl => AppearanceDecoder {
                 fc: LinearConfig::new(self.z_dim + VIEW_DIM + self.n_lights, c0 * 16).init(device),
@@ -127,6 +150,8 @@ impl AppearanceDecoderConfig {
                 c0,
                 m: self.m,
                 n_lights: self.n_lights,
+                base: base.clone(),
+                radiance: self.radiance,
             },
         }
     }
@@ -136,6 +161,13 @@ impl AppearanceDecoder {
     /// Whether this is the paper's decoder (linear in the light).
     pub fn is_linear_in_light(&self) -> bool {
         self.light_fc.is_some()
+    }
+
+    /// `A * mean(l)`, `[B, 3 m, k m, k m]`.
+    fn base_term(&self, light: Tensor<2>) -> Tensor<4> {
+        let [b, _] = light.dims();
+        let mean = light.mean_dim(1).reshape([b, 1, 1, 1]);
+        self.base.val() * mean
     }
 
     /// The RGB slab `[B, 3 m, k m, k m]` for `z [B, z_dim]`, the light vector
@@ -148,7 +180,8 @@ impl AppearanceDecoder {
             "light vector is [{bl}, {nl}], expected [{b}, {}]",
             self.n_lights
         );
-        match &self.light_fc {
+        let base = self.base_term(light.clone());
+        let slab = match &self.light_fc {
             Some(light_fc) => {
                 let x = Tensor::cat(vec![z, view], 1);
                 let mut nlin =
@@ -175,7 +208,8 @@ impl AppearanceDecoder {
                 }
                 h
             }
-        }
+        };
+        (slab + base).mul_scalar(self.radiance)
     }
 
     /// `[B, 3 m^3, k, k]`: channel `c m^3 + (z m + y) m + x` at `(row, col)`.

@@ -93,7 +93,8 @@ impl AvatarModelConfig {
                 wmin,
             )
             .with_untied_bias(untied)
-            .with_variant(avatar.appearance),
+            .with_variant(avatar.appearance)
+            .with_radiance(avatar.radiance_per_light),
             calibration: ColorCalibrationConfig::new(n_cameras),
             background: BackgroundConfig::new(n_cameras, avatar.background_res),
         })

@@ -236,3 +236,59 @@ pub fn model_units(mesh: &Mesh, origin: DVec3, volradius: f32) -> Vec<Vec3> {
         .map(|p| (*p - o) / volradius)
         .collect()
 }
+
+/// The capture's mean radiance per unit of mean light: over up to 8 frames
+/// spread through the dataset and every camera in `cameras`, the mean value
+/// of the foreground pixels (where the image differs from its plate by more
+/// than 0.02 of the image's maximum in some channel; every pixel without
+/// plates) divided by the frame's mean light intensity: the run's
+/// `AvatarConfig::radiance_per_light`, so that the first renders have the
+/// subject's brightness. 0.5 when nothing is measurable.
+pub fn radiance_per_light(ds: &Dataset, cameras: &[String]) -> Result<f32> {
+    let frames = ds.frames();
+    let picks: Vec<usize> = (0..8.min(frames.len()))
+        .map(|i| i * frames.len() / 8.min(frames.len()).max(1))
+        .collect();
+    let plates = ds.manifest().backgrounds != Backgrounds::None;
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for &fi in &picks {
+        let f = &frames[fi];
+        let mean_light =
+            f.light.iter().map(|&v| v as f64).sum::<f64>() / f.light.len().max(1) as f64;
+        if mean_light <= 0.0 {
+            continue;
+        }
+        for cam in cameras {
+            let img = ds.image(cam, f.index)?;
+            let bg = if plates {
+                Some(ds.background(cam, f.index)?)
+            } else {
+                None
+            };
+            let ch = img.channels as usize;
+            let peak = img.data.iter().copied().fold(0.0f32, f32::max).max(1e-6);
+            for (p, px) in img.data.chunks_exact(ch).enumerate() {
+                let fg = match &bg {
+                    Some(b) => {
+                        let bc = b.channels as usize;
+                        let bp = &b.data[p * bc..p * bc + bc];
+                        px.iter()
+                            .enumerate()
+                            .any(|(c, &v)| (v - bp[c.min(bc - 1)]).abs() > 0.02 * peak)
+                    }
+                    None => true,
+                };
+                if fg {
+                    let v = px.iter().map(|&v| v as f64).sum::<f64>() / ch as f64;
+                    sum += v / mean_light;
+                    count += 1;
+                }
+            }
+        }
+    }
+    Ok(if count == 0 {
+        0.5
+    } else {
+        (sum / count as f64) as f32
+    })
+}

@@ -34,7 +34,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::store::ModuleRecord;
 use glam::Vec3;
-use travatar_core::config::{AppearanceVariant, AvatarConfig};
+use travatar_core::config::{AppearanceVariant, AvatarConfig, LossWeights};
 use travatar_core::dataset::Dataset;
 use travatar_core::mesh::{Mesh, load_gltf, save_mesh};
 
@@ -110,6 +110,14 @@ pub struct FitOptions {
     /// Adam learning rate instead of the preset's (new runs only; a resume
     /// must give the run's or none).
     pub lr: Option<f64>,
+    /// `NAME=VALUE` loss-weight overrides (new runs only).
+    pub weights: Vec<String>,
+    /// For the first `warmup` iterations only the appearance decoder, the
+    /// colour calibration and the background learn (geometry frozen): with
+    /// the starting grey colours, the photometric gradient of the geometry
+    /// is noise, which Adam turns into lr-sized steps and the head drifted
+    /// off the subject and went transparent (measured on the small preset).
+    pub warmup: u64,
     /// Continue the run in `out`.
     pub resume: bool,
     /// Model variant.
@@ -156,8 +164,38 @@ fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarCo
     if let Some(lr) = opts.lr {
         c.lr = lr;
     }
+    for w in &opts.weights {
+        set_weight(&mut c.loss, w)?;
+    }
     c.validate()?;
     Ok(c)
+}
+
+/// Applies one `NAME=VALUE` override of `--weight`.
+fn set_weight(w: &mut LossWeights, spec: &str) -> Result<()> {
+    let (name, value) = spec
+        .split_once('=')
+        .with_context(|| format!("--weight {spec:?}: expected NAME=VALUE"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+        .with_context(|| format!("--weight {spec:?}: the value must be a non-negative number"))?;
+    let slot = match name.trim() {
+        "l1" => &mut w.l1,
+        "vgg" => &mut w.vgg,
+        "gan" => &mut w.gan,
+        "laplacian" => &mut w.laplacian,
+        "prim_rt" => &mut w.prim_rt,
+        "volume" => &mut w.volume,
+        "kld" => &mut w.kld,
+        other => bail!(
+            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume or kld)"
+        ),
+    };
+    *slot = v;
+    Ok(())
 }
 
 /// The template vertices `[n_mesh, 3]` (model units) as a tensor.
@@ -340,7 +378,7 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let preset = AvatarConfig::preset(&opts.preset)?;
     let (mesh, source) = init::template_mesh(ds, preset.n_mesh)?;
-    let config = avatar_for(opts, ds, mesh.n_vertices())?;
+    let mut config = avatar_for(opts, ds, mesh.n_vertices())?;
     let all: Vec<String> = ds.rig().cameras.iter().map(|c| c.name.clone()).collect();
     let candidates = match &ds.manifest().split {
         Some(s) => s.train.clone(),
@@ -353,6 +391,7 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
     }
     let front = ds.rig().camera(&encoder[0]).unwrap();
     let placed = init::place_template(ds, mesh, source, front)?;
+    config.radiance_per_light = init::radiance_per_light(ds, &train)?;
     save_mesh(&placed.mesh, &out.join(files::TEMPLATE))?;
     let info = RunInfo {
         version: RUN_VERSION,
@@ -375,6 +414,7 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
     let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
     let model = init_opacity(zero_pose_head(mc.init(device)), config.n_prim)
         .with_template(template_tensor(&tv, device));
+
     Ok(RunState {
         info,
         template: placed.mesh,
@@ -505,6 +545,13 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         indicatif::ProgressBar::hidden()
     };
     let lr = info.config.lr;
+    // Appearance warm-up: only colours, calibration and background learn.
+    let warm_ids: Vec<burn::module::ParamId> = [
+        burn::module::list_param_ids(&model.appearance),
+        burn::module::list_param_ids(&model.calibration),
+        burn::module::list_param_ids(&model.background),
+    ]
+    .concat();
     let rays_per_it = (info.config.batch_size * info.config.rays_per_image) as f64;
     let t0 = Instant::now();
     let mut last = Vec::new();
@@ -524,7 +571,12 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         let ts = Instant::now();
         let batch = sampler.batch(it);
         let (loss, mut row) = objective.loss(&model, &batch)?;
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let grads = if it < opts.warmup {
+            let mut g = loss.backward();
+            GradientsParams::from_params(&mut g, &model, &warm_ids)
+        } else {
+            GradientsParams::from_grads(loss.backward(), &model)
+        };
         model = optim.step(lr, model, grads);
         if let Some(d) = objective.after_step(&model, &batch)?
             && names.last() == Some(&"discriminator")

@@ -138,10 +138,22 @@ impl Objective {
             }
             None => None,
         };
+        // Linear radiance is stored as 65535 x gain x value: L1 in the
+        // paper's 0..255 units is 255 x gain x the radiance error, and
+        // rendered values are clipped at the largest storable radiance.
+        let gains: Vec<f32> = info
+            .train_cameras
+            .iter()
+            .map(|n| ds.manifest().gain_of(n))
+            .collect();
+        let mean_gain = gains.iter().sum::<f32>() / gains.len().max(1) as f32;
+        let min_gain = gains.iter().copied().fold(f32::INFINITY, f32::min);
         let set = LossSet {
             vgg,
             laplacian,
             prim_weight,
+            clip_max: Some(1.0 / min_gain.max(1e-6)),
+            image_scale: 255.0 * mean_gain,
             ..LossSet::default()
         };
         let patch = opts.patch;

@@ -1,0 +1,128 @@
+//! `travatar-train export`: a fitted run folder to an avatar package.
+//!
+//! The package gets the run's checkpoint (decoders), its template (moved to
+//! model space: the placed mesh less the run's origin, so `positions /
+//! volradius_mm` is the model's template tensor), the rig's light
+//! directions, the light scale of the training frames, an expression bank
+//! (the encoder's `mu` for frames spread over every segment of the
+//! dataset) and, when `travatar-train expression` has added one to the run,
+//! the blendshape -> `z` MLP.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::prelude::*;
+use travatar_core::dataset::Dataset;
+use travatar_core::package::{ExpressionCode, LightScale, Lights, Package, Provenance};
+use travatar_core::primitives::PrimitiveLayout;
+
+use super::{ExportSpec, export_package};
+use crate::checkpoint::Checkpoint;
+use crate::eval::spread;
+use crate::model::AvatarModel;
+use crate::run::{RunInfo, files};
+use crate::train::data::encoder_views;
+
+/// Options of `travatar-train export`.
+#[derive(Clone, Debug)]
+pub struct ExportOptions {
+    /// Run folder written by `fit`.
+    pub run: PathBuf,
+    /// The dataset (default: the run's).
+    pub data: Option<PathBuf>,
+    /// The package to write (`.travatar` zip; a folder when it has no
+    /// extension).
+    pub out: PathBuf,
+    /// Expression codes in the bank, spread over the dataset's frames.
+    pub bank: usize,
+}
+
+/// The mean `z` of the encoder for frame `index` of `ds`.
+pub fn encode_frame(
+    model: &AvatarModel,
+    info: &RunInfo,
+    ds: &Dataset,
+    index: u64,
+    test: bool,
+) -> Result<Vec<f32>> {
+    let res = info.config.encoder_res;
+    let enc: [String; 3] = info.encoder_cameras.clone();
+    let views = encoder_views(ds, &enc, index, res, test)?;
+    let device = model.template.device();
+    let t = Tensor::<4>::from_data(TensorData::new(views, [1, 3, res, res]), &device);
+    let code = model.encoder.forward(t);
+    code.mu
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading the expression code: {e:?}"))
+}
+
+/// Total training seconds recorded in the run's `timing.csv` (0 without it).
+fn train_seconds(run: &Path) -> f64 {
+    let Ok(text) = std::fs::read_to_string(run.join(files::TIMING)) else {
+        return 0.0;
+    };
+    text.lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(1)?.parse::<f64>().ok())
+        .sum()
+}
+
+/// Runs `travatar-train export`; returns the package written.
+pub fn export_run(opts: &ExportOptions) -> Result<Package> {
+    let info = RunInfo::load(&opts.run)?;
+    let data = opts.data.clone().unwrap_or_else(|| info.dataset.clone());
+    let ds =
+        Dataset::open(&data).with_context(|| format!("opening the dataset {}", data.display()))?;
+    crate::train::data::check_matches(
+        &info.config,
+        &info.fingerprint.cameras,
+        &ds,
+        &format!("the run in {}", opts.run.display()),
+    )?;
+    let path = opts.run.join(files::CHECKPOINT);
+    let ckpt = Checkpoint::load(&path)?;
+    let device = Device::flex();
+    let (model, _) = crate::train::load_checkpoint(&ckpt, &info, &device, &path)?;
+    let placed = travatar_core::mesh::load_gltf(&opts.run.join(files::TEMPLATE))?;
+    let origin = glam::DVec3::from(info.template.origin).as_vec3();
+    let mut template = placed.clone();
+    template.positions.iter_mut().for_each(|p| *p -= origin);
+    let layout = PrimitiveLayout::new(&template, info.config.prim_grid())?;
+    let frames = ds.frames();
+    if frames.is_empty() {
+        bail!("dataset {}: no frames", data.display());
+    }
+    let light_scale = LightScale::from_light_vectors(frames.iter().map(|f| &f.light[..]))
+        .context("the dataset's frames have no light vectors")?;
+    let mut bank = Vec::new();
+    for fi in spread(frames.len(), opts.bank.min(frames.len())) {
+        let f = &frames[fi];
+        let z = encode_frame(&model, &info, &ds, f.index, false)?;
+        bank.push(ExpressionCode::new(&f.segment, f.index, z));
+    }
+    let expression = crate::expression::ExpressionRecord::load_if_present(&opts.run, &device)?;
+    let spec = ExportSpec {
+        config: &info.config,
+        layout: &layout,
+        template: &template,
+        lights: Lights::from_rig(ds.rig()),
+        light_scale,
+        provenance: Provenance {
+            dataset: data.display().to_string(),
+            iterations: ckpt.meta.iteration,
+            train_seconds: train_seconds(&opts.run),
+            notes: format!(
+                "run {} (preset {}, variant {}, seed {})",
+                opts.run.display(),
+                info.preset,
+                info.variant,
+                info.seed
+            ),
+            ..Provenance::default()
+        },
+        expression_bank: bank,
+        expression: expression.as_ref().map(|e| e.export()),
+    };
+    Ok(export_package(&model, &spec, &opts.out)?)
+}

@@ -1,0 +1,363 @@
+//! `travatar-train expression` (paper section 4.5): a 3-layer MLP from a
+//! frame's blendshape weights to its expression code `z` (the motion
+//! encoder's `mu`), so that a monocular tracker or Live Link Face drives the
+//! avatar.
+//!
+//! Inputs are ARKit's 52 blendshapes in [`travatar_core::drive::arkit::NAMES`]
+//! order, whatever the dataset's columns are (matched case-insensitively;
+//! channels the dataset lacks are 0, so a live drive feeds the same vector).
+//! Every tenth frame (in index order) is held out; the report gives the
+//! held-out mean squared error of the MLP against a zero-`z` and a mean-`z`
+//! baseline. The network goes to `expression.safetensors` in the run folder
+//! (tensors `layers.<i>.weight [d_in, d_out]`, `layers.<i>.bias [d_out]`)
+//! and the report to `expression.json`; `travatar-train export` adds it to
+//! the package as `expression.onnx`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::module::{Module, Param};
+use burn::nn::{Linear, LinearConfig};
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::activation::leaky_relu;
+use serde::Serialize;
+use travatar_core::dataset::Dataset;
+use travatar_core::drive::arkit::NAMES;
+
+use crate::checkpoint::Checkpoint;
+use crate::export::run::encode_frame;
+use crate::export::{ExpressionExport, Mlp};
+use crate::loss::tensor_file::{TensorEntry, read_tensor_file, write_tensor_file};
+use crate::run::{RunInfo, files};
+
+/// File of the fitted network in a run folder.
+pub const WEIGHTS_FILE: &str = "expression.safetensors";
+/// File of the fit's report in a run folder.
+pub const REPORT_FILE: &str = "expression.json";
+/// Negative slope of the MLP's LeakyReLUs.
+pub const SLOPE: f64 = 0.2;
+
+/// Options of `travatar-train expression`.
+#[derive(Clone, Debug)]
+pub struct ExpressionOptions {
+    /// Run folder written by `fit`.
+    pub run: PathBuf,
+    /// Dataset with `blendshapes.csv` (the run's or another take of the subject).
+    pub data: PathBuf,
+    /// Hidden width of the MLP.
+    pub hidden: usize,
+    /// Adam steps (full batch).
+    pub steps: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Seed of the initialisation.
+    pub seed: u64,
+    /// Progress bar.
+    pub progress: bool,
+}
+
+/// The MLP: `Linear -> LeakyReLU -> Linear -> LeakyReLU -> Linear`.
+#[derive(Module, Debug)]
+pub struct ExpressionMlp {
+    /// The three layers, input first.
+    pub layers: Vec<Linear>,
+}
+
+impl ExpressionMlp {
+    /// A new network `d_in -> hidden -> hidden -> d_out`.
+    pub fn init(d_in: usize, hidden: usize, d_out: usize, device: &Device) -> Self {
+        let dims = [d_in, hidden, hidden, d_out];
+        ExpressionMlp {
+            layers: dims
+                .windows(2)
+                .map(|w| LinearConfig::new(w[0], w[1]).init(device))
+                .collect(),
+        }
+    }
+
+    /// `z [B, d_out]` of blendshape weights `x [B, d_in]`.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let n = self.layers.len();
+        let mut h = x;
+        for (i, l) in self.layers.iter().enumerate() {
+            h = l.forward(h);
+            if i + 1 < n {
+                h = leaky_relu(h, SLOPE);
+            }
+        }
+        h
+    }
+}
+
+/// The network of a run and its input names, for export.
+#[derive(Debug)]
+pub struct ExpressionRecord {
+    /// The network.
+    pub mlp: ExpressionMlp,
+    /// Input names (ARKit order).
+    pub names: Vec<String>,
+}
+
+impl ExpressionRecord {
+    /// The record in `run`'s `expression.safetensors`, `None` without one.
+    pub fn load_if_present(run: &Path, device: &Device) -> Result<Option<Self>> {
+        let path = run.join(WEIGHTS_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let tensors = read_tensor_file(&path)?;
+        let mut layers = Vec::new();
+        for i in 0.. {
+            let (Some(w), Some(b)) = (
+                tensors.get(&format!("layers.{i}.weight")),
+                tensors.get(&format!("layers.{i}.bias")),
+            ) else {
+                break;
+            };
+            if w.shape.len() != 2 || b.shape != [w.shape[1]] {
+                bail!(
+                    "{}: layers.{i} has weight {:?} and bias {:?}, expected [d_in, d_out] and [d_out]",
+                    path.display(),
+                    w.shape,
+                    b.shape
+                );
+            }
+            let weight = Tensor::<2>::from_data(
+                TensorData::new(w.data.clone(), [w.shape[0], w.shape[1]]),
+                device,
+            );
+            let bias =
+                Tensor::<1>::from_data(TensorData::new(b.data.clone(), [b.shape[0]]), device);
+            let mut lin = LinearConfig::new(w.shape[0], w.shape[1]).init(device);
+            lin.weight = Param::from_tensor(weight);
+            lin.bias = Some(Param::from_tensor(bias));
+            layers.push(lin);
+        }
+        if layers.is_empty() {
+            bail!("{}: no layers.0.weight / layers.0.bias", path.display());
+        }
+        if layers[0].weight.dims()[0] != NAMES.len() {
+            bail!(
+                "{}: the first layer takes {} inputs, expected the {} ARKit blendshapes",
+                path.display(),
+                layers[0].weight.dims()[0],
+                NAMES.len()
+            );
+        }
+        Ok(Some(ExpressionRecord {
+            mlp: ExpressionMlp { layers },
+            names: NAMES.iter().map(|s| s.to_string()).collect(),
+        }))
+    }
+
+    /// As the exporter takes it.
+    pub fn export(&self) -> ExpressionExport<'_> {
+        ExpressionExport {
+            mlp: Mlp {
+                layers: &self.mlp.layers,
+                leaky_slope: SLOPE,
+            },
+            blendshapes: self.names.clone(),
+        }
+    }
+}
+
+/// The report of a fit (also `expression.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct ExpressionReport {
+    /// Frames used for training / held out.
+    pub train_frames: usize,
+    /// Held-out frames.
+    pub held_out_frames: usize,
+    /// Dataset blendshape columns that are ARKit names.
+    pub matched_blendshapes: usize,
+    /// Held-out mean squared error of the MLP's `z`.
+    pub held_out_mse: f64,
+    /// Held-out MSE of predicting `z = 0`.
+    pub zero_z_mse: f64,
+    /// Held-out MSE of predicting the training frames' mean `z`.
+    pub mean_z_mse: f64,
+    /// Training MSE at the end.
+    pub train_mse: f64,
+}
+
+/// The dataset's blendshape rows as 52-vectors in ARKit order, by frame.
+fn arkit_rows(ds: &Dataset) -> Result<(BTreeMap<u64, Vec<f32>>, usize)> {
+    let bs = ds.blendshapes().with_context(|| {
+        format!(
+            "dataset {} has no blendshapes.csv: the expression MLP needs per-frame blendshape weights",
+            ds.dir().display()
+        )
+    })?;
+    let column: Vec<Option<usize>> = bs
+        .names
+        .iter()
+        .map(|n| NAMES.iter().position(|a| a.eq_ignore_ascii_case(n)))
+        .collect();
+    let matched = column.iter().flatten().count();
+    if matched == 0 {
+        bail!(
+            "dataset {}: none of the blendshapes.csv columns is an ARKit blendshape name",
+            ds.dir().display()
+        );
+    }
+    let rows = bs
+        .rows
+        .iter()
+        .map(|(f, w)| {
+            let mut v = vec![0.0; NAMES.len()];
+            for (c, &x) in column.iter().zip(w) {
+                if let Some(i) = c {
+                    v[*i] = x;
+                }
+            }
+            (*f, v)
+        })
+        .collect();
+    Ok((rows, matched))
+}
+
+fn mse(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len().max(1) as f64;
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| ((x - y) as f64).powi(2))
+        .sum::<f64>()
+        / n
+}
+
+/// Runs `travatar-train expression`.
+pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
+    let info = RunInfo::load(&opts.run)?;
+    let ds = Dataset::open(&opts.data)
+        .with_context(|| format!("opening the dataset {}", opts.data.display()))?;
+    crate::train::data::check_matches(
+        &info.config,
+        &info.fingerprint.cameras,
+        &ds,
+        &format!("the run in {}", opts.run.display()),
+    )?;
+    let (rows, matched) = arkit_rows(&ds)?;
+    let path = opts.run.join(files::CHECKPOINT);
+    let ckpt = Checkpoint::load(&path)?;
+    let plain = Device::flex();
+    let (model, _) = crate::train::load_checkpoint(&ckpt, &info, &plain, &path)?;
+    let frames: Vec<_> = ds
+        .frames()
+        .iter()
+        .filter(|f| rows.contains_key(&f.index))
+        .collect();
+    if frames.len() < 10 {
+        bail!(
+            "dataset {}: {} frames have blendshape weights; the expression MLP needs at least 10",
+            ds.dir().display(),
+            frames.len()
+        );
+    }
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new((frames.len() + opts.steps) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+            )
+            .unwrap(),
+        );
+        b.set_message("encoding frames");
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let z_dim = info.config.z_dim;
+    let (mut xt, mut zt, mut xh, mut zh) = (vec![], vec![], vec![], vec![]);
+    for (i, f) in frames.iter().enumerate() {
+        let z = encode_frame(&model, &info, &ds, f.index, false)?;
+        let x = &rows[&f.index];
+        if i % 10 == 9 {
+            xh.extend_from_slice(x);
+            zh.extend(z);
+        } else {
+            xt.extend_from_slice(x);
+            zt.extend(z);
+        }
+        bar.inc(1);
+    }
+    let (nt, nh) = (zt.len() / z_dim, zh.len() / z_dim);
+    let device = Device::flex().autodiff();
+    device.seed(opts.seed);
+    let d = NAMES.len();
+    let x_train = Tensor::<2>::from_data(TensorData::new(xt, [nt, d]), &device);
+    let z_train = Tensor::<2>::from_data(TensorData::new(zt.clone(), [nt, z_dim]), &device);
+    let mut mlp = ExpressionMlp::init(d, opts.hidden, z_dim, &device);
+    let mut optim = AdamConfig::new().init();
+    bar.set_message("fitting");
+    let mut train_mse = f64::NAN;
+    for _ in 0..opts.steps {
+        let loss = (mlp.forward(x_train.clone()) - z_train.clone())
+            .powi_scalar(2)
+            .mean();
+        train_mse = loss.clone().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &mlp);
+        mlp = optim.step(opts.lr, mlp, grads);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let mlp = mlp.valid();
+    let x_held = Tensor::<2>::from_data(TensorData::new(xh, [nh, d]), &plain);
+    let pred: Vec<f32> = mlp
+        .forward(x_held)
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading predictions: {e:?}"))?;
+    let mut mean = vec![0.0f32; z_dim];
+    for z in zt.chunks_exact(z_dim) {
+        mean.iter_mut()
+            .zip(z)
+            .for_each(|(m, v)| *m += v / nt as f32);
+    }
+    let mean_rep: Vec<f32> = (0..nh).flat_map(|_| mean.iter().copied()).collect();
+    let report = ExpressionReport {
+        train_frames: nt,
+        held_out_frames: nh,
+        matched_blendshapes: matched,
+        held_out_mse: mse(&pred, &zh),
+        zero_z_mse: mse(&vec![0.0; zh.len()], &zh),
+        mean_z_mse: mse(&mean_rep, &zh),
+        train_mse,
+    };
+    save(&mlp, &opts.run)?;
+    travatar_core::io::write_atomic(
+        &opts.run.join(REPORT_FILE),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    Ok(report)
+}
+
+/// Writes the network to the run's `expression.safetensors`.
+fn save(mlp: &ExpressionMlp, run: &Path) -> Result<()> {
+    let mut tensors = BTreeMap::new();
+    for (i, l) in mlp.layers.iter().enumerate() {
+        let w = l.weight.val();
+        let shape = w.dims().to_vec();
+        let data = w
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        tensors.insert(format!("layers.{i}.weight"), TensorEntry { shape, data });
+        let b = l
+            .bias
+            .as_ref()
+            .context("expression MLP layer without bias")?
+            .val();
+        let shape = b.dims().to_vec();
+        let data = b
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        tensors.insert(format!("layers.{i}.bias"), TensorEntry { shape, data });
+    }
+    let meta = BTreeMap::from([("inputs".to_string(), NAMES.join(","))]);
+    write_tensor_file(&run.join(WEIGHTS_FILE), &tensors, &meta)?;
+    Ok(())
+}
