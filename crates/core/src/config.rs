@@ -305,6 +305,12 @@ impl AvatarConfig {
                 return bad(format!("{name} is 0, it must be at least 1"));
             }
         }
+        if !(self.radiance_per_light.is_finite() && self.radiance_per_light > 0.0) {
+            return bad(format!(
+                "radiance_per_light = {}, it must be a positive number",
+                self.radiance_per_light
+            ));
+        }
         let k = isqrt(self.n_prim);
         if k * k != self.n_prim {
             return bad(format!(

@@ -8,35 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::Output;
 
-use common::{bin, make_dataset, tmp};
-
-fn run(args: &[&str]) -> Output {
-    // One thread: flex's multi-threaded kernels may sum in a different order
-    // from run to run (the logged Laplacian value then differs in its last
-    // bits between any two runs, resumed or not); the resume guarantee is
-    // about the trainer's state and draws, which this isolates.
-    bin()
-        .env("RAYON_NUM_THREADS", "1")
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "travatar-train {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn err(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(!out.status.success(), "travatar-train {args:?} succeeded");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{err, make_dataset, ok, tmp};
 
 fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> Output {
     let it = iters.to_string();
@@ -91,6 +63,8 @@ fn a_short_fit_lowers_the_loss_and_eval_reports_every_split() {
             "150",
             "--checkpoint-every",
             "50",
+            "--warmup",
+            "20",
         ],
     );
     eprintln!("150 tiny iterations: {:.1} s", t.elapsed().as_secs_f64());

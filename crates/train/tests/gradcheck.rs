@@ -14,10 +14,13 @@ use travatar_train::model::*;
 /// Finite-difference step. In f64 the central difference's truncation error
 /// is ~h^2 (relative) and its rounding error ~|loss| 1e-16 / h (the loss sums
 /// thousands of terms, |loss| ~ 1e2..1e3): measured on this fixture, h = 1e-6
-/// leaves relative errors up to 1.3e-5 from rounding, h = 1e-4 at most 4e-8.
+/// leaves relative errors up to 1.3e-5 from rounding, h = 1e-4 at most 4e-8
+/// with burn's default weights. With the decoders' He initialisation the
+/// loss is larger and the worst error is 2.0e-6 at h = 1e-4 (2.8e-6 at
+/// h = 3e-5: rounding), hence [`TOL`].
 const STEP: f64 = 1e-4;
 /// Allowed `|fd - ad| / max(|fd|, |ad|, 1e-3)`.
-const TOL: f64 = 1e-6;
+const TOL: f64 = 1e-5;
 
 fn f64_device() -> Device {
     let mut device = Device::flex();

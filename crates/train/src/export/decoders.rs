@@ -16,7 +16,8 @@
 //!                   F_lin^{i+1} = ConvT_nobias(F_lin^i * (F_nlin^i + 1))
 //!                   F_nlin^{i+1} = LeakyRelu(UpConv(F_nlin^i))
 //!             nl:   the opacity structure on Concat(z, view_dir, light)
-//!             both: radiance * (slab + base * MatMul(light, 1/n_lights))
+//!             both: radiance * (slab + base * MatMul(light, 1/n_lights)),
+//!                   the ours slab times 0.25 first
 //!             slab -> voxels                             -> rgb [B, n_prim, m^3, 3]
 //! ```
 //!
@@ -44,6 +45,7 @@ use travatar_onnx::{GraphBuilder, Model, Value};
 use super::layers::{conv_transpose, grid_decoder, linear, lrelu, slab_to_voxels, up_conv, weight};
 use super::{onnx_dims, onnx_error};
 use crate::model::AvatarModel;
+use crate::model::appearance::LINEAR_BRANCH_SCALE;
 use crate::model::layers::LEAKY_SLOPE;
 
 /// The graph's name and the ONNX model's `travatar.graph` metadata.
@@ -217,7 +219,8 @@ fn appearance(
                     nlin = lrelu(g, u, slope);
                 }
             }
-            lin
+            let k = g.scalar(LINEAR_BRANCH_SCALE);
+            g.mul(lin, k)
         }
         None => {
             let x = g.concat(&[z, view, light], 1);

@@ -11,7 +11,7 @@
 //! linear branch (l; no bias, no activation):
 //!   F_lin^0      = Linear_nobias(l) -> [C_0, 4, 4]
 //!   F_lin^{i+1}  = ConvT_nobias(F_lin^i * (F_nlin^i + 1))     i = 0 .. n-1
-//! rgb slab       = s (F_lin^n + A * mean(l))   [3 m, k m, k m]
+//! rgb slab       = s (0.25 F_lin^n + A * mean(l))   [3 m, k m, k m]
 //! ```
 //!
 //! `A` (`base`, one value per slab pixel and channel, starting at 1) is an
@@ -46,10 +46,17 @@ use burn::prelude::*;
 use burn::tensor::activation::leaky_relu;
 use travatar_core::config::AppearanceVariant;
 
-use super::layers::{LEAKY_SLOPE, UpConv, UpConvConfig, slab_to_grid, stages_to};
+use super::layers::{
+    LEAKY_SLOPE, UpConv, UpConvConfig, slab_to_grid, stages_to, up_conv_initializer,
+};
 
 /// Length of the view direction input.
 pub const VIEW_DIM: usize = 3;
+
+/// The linear branch's output is scaled by this before `A mean(l)` is
+/// added: MVP's `25 x + 100` ratio, so the starting texture is a modest
+/// variation on the capture's mean radiance.
+pub const LINEAR_BRANCH_SCALE: f32 = 0.25;
 
 /// Configuration of [`AppearanceDecoder`].
 #[derive(Config, Debug)]
@@ -133,6 +140,7 @@ impl AppearanceDecoderConfig {
                             .with_stride([2, 2])
                             .with_padding([1, 1])
                             .with_bias(false)
+                            .with_initializer(up_conv_initializer(ch[i], 1.0))
                             .init(device)
                     })
                     .collect(),
@@ -194,7 +202,7 @@ impl AppearanceDecoder {
                         nlin = leaky_relu(self.ups[i].forward(nlin), LEAKY_SLOPE);
                     }
                 }
-                lin
+                lin.mul_scalar(LINEAR_BRANCH_SCALE)
             }
             None => {
                 let x = Tensor::cat(vec![z, view, light], 1);

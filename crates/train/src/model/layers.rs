@@ -64,6 +64,21 @@ pub struct UpConvConfig {
     pub untied: bool,
 }
 
+/// Weights of a ConvTranspose2d(kernel 4, stride 2, padding 1) from `c_in`
+/// channels that keep the signal's scale times `gain`: each output pixel
+/// sums `4 c_in` products (2 x 2 of the 16 taps), so the weights are
+/// `N(0, gain^2 / (4 c_in))` (`gain` sqrt(2) before a LeakyReLU, as He; 1 on
+/// the appearance decoder's linear branch). burn's default (Kaiming uniform
+/// over all 16 taps, gain 1/sqrt(3)) shrinks the signal about 3.5x per
+/// stage: through the linear branch's 6 to 8 stages its output started
+/// 1e-3 to 1e-4 of its input and the colours did not learn.
+pub fn up_conv_initializer(c_in: usize, gain: f64) -> Initializer {
+    Initializer::Normal {
+        mean: 0.0,
+        std: gain / (4.0 * c_in as f64).sqrt(),
+    }
+}
+
 /// ConvTranspose2d(kernel 4, stride 2, padding 1), `[B, C_in, s, s] ->
 /// [B, C_out, 2s, 2s]`, with no, a per-channel or an untied per-pixel bias.
 #[derive(Module, Debug)]
@@ -81,6 +96,10 @@ impl UpConvConfig {
             .with_stride([2, 2])
             .with_padding([1, 1])
             .with_bias(self.bias && !self.untied)
+            .with_initializer(up_conv_initializer(
+                self.channels[0],
+                std::f64::consts::SQRT_2,
+            ))
             .init(device);
         let untied_bias = (self.bias && self.untied).then(|| {
             Initializer::Zeros.init([self.channels[1], self.out_size, self.out_size], device)

@@ -222,6 +222,14 @@ fn zero_linear(l: &mut burn::nn::Linear) {
 fn zero_pose_head(mut model: AvatarModel) -> AvatarModel {
     zero_linear(&mut model.encoder.pose);
     zero_linear(&mut model.mesh.fc3);
+    // The primitives start exactly on the template too (their deltas 0).
+    if let Some(up) = model.transform.net.ups.last_mut() {
+        up.conv.weight = up
+            .conv
+            .weight
+            .clone()
+            .map(|t| t.zeros_like().detach().require_grad());
+    }
     model
 }
 

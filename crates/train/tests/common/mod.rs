@@ -75,6 +75,19 @@ fn light(f: usize, n: usize) -> Vec<f32> {
 
 /// Writes the dataset: `frames` frames, optional test frames.
 pub fn make_dataset(dir: &Path, frames: usize, n_lights: usize, test: bool) -> PathBuf {
+    make_dataset_with(dir, frames, n_lights, test, false)
+}
+
+/// [`make_dataset`], with a `blendshapes.csv` when `blendshapes` (three
+/// ARKit columns, `jawOpen`, `eyeBlinkLeft`, `mouthSmileRight`, varying with
+/// the frame, and one non-ARKit column).
+pub fn make_dataset_with(
+    dir: &Path,
+    frames: usize,
+    n_lights: usize,
+    test: bool,
+    blendshapes: bool,
+) -> PathBuf {
     let rig = rig(n_lights, 32, 24);
     let mut meta = DatasetMeta::new("synthetic");
     meta.backgrounds = Backgrounds::PerFrame;
@@ -132,6 +145,24 @@ pub fn make_dataset(dir: &Path, frames: usize, n_lights: usize, test: bool) -> P
             w.write_background(&cam.name, f as u64, &plate).unwrap();
         }
     }
+    if blendshapes {
+        let names = [
+            "JawOpen",
+            "eyeBlinkLeft",
+            "mouthSmileRight",
+            "notAnArkitName",
+        ];
+        w.set_blendshapes(travatar_core::dataset::Blendshapes {
+            names: names.iter().map(|s| s.to_string()).collect(),
+            rows: (0..frames as u64)
+                .map(|f| {
+                    let t = f as f32 / frames as f32;
+                    (f, vec![t, 1.0 - t, (t * 6.0).sin().abs(), 0.5])
+                })
+                .collect(),
+        })
+        .unwrap();
+    }
     if test {
         for t in 0..2u64 {
             let lr = light(t as usize, n_lights);
@@ -173,4 +204,35 @@ pub fn tmp(name: &str) -> PathBuf {
 
 pub fn bin() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_travatar-train"))
+}
+
+/// Runs `travatar-train` with `args` on one thread.
+pub fn run(args: &[&str]) -> std::process::Output {
+    // One thread: flex's multi-threaded kernels may sum in a different order
+    // from run to run (the logged Laplacian value then differs in its last
+    // bits between any two runs, resumed or not); the resume guarantee is
+    // about the trainer's state and draws, which this isolates.
+    bin()
+        .env("RAYON_NUM_THREADS", "1")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// [`run`], asserting success.
+pub fn ok(args: &[&str]) -> std::process::Output {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "travatar-train {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// [`run`], asserting failure; returns stderr.
+pub fn err(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "travatar-train {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
 }
