@@ -54,11 +54,21 @@ pub struct LossWeights {
     pub volume: f64,
     /// KL divergence of the expression code, `lambda_KLD`.
     pub kld: f64,
+    /// Known head poses (not in the paper): where the dataset records a head
+    /// pose per frame (the synthetic subject, Multiface's tracked pose), the
+    /// encoder's `R_head, t_head` are pulled towards it relative to the first
+    /// frame. 0 is the paper's tracking-free training. Measured reason: the
+    /// synthetic head moves +-25 mm and turns up to 22 degrees, about two
+    /// primitives, and without it the small fit's pose did not follow and
+    /// the avatar went transparent within 1000 iterations.
+    #[serde(default)]
+    pub pose: f64,
 }
 
 impl LossWeights {
     /// The paper's weights: L1 1, VGG 0.1, GAN 0.005, Laplacian 0.01,
-    /// primitive R/t 10, volume 0.01, KLD 0.001.
+    /// primitive R/t 10, volume 0.01, KLD 0.001; and 100 for the known-pose
+    /// term, which only datasets with head poses use.
     pub fn paper() -> Self {
         LossWeights {
             l1: 1.0,
@@ -68,6 +78,7 @@ impl LossWeights {
             prim_rt: 10.0,
             volume: 0.01,
             kld: 0.001,
+            pose: 100.0,
         }
     }
 }

@@ -42,7 +42,7 @@ enum Command {
         #[arg(long)]
         lr: Option<f64>,
         /// Override a loss weight of the preset, NAME=VALUE (l1, vgg, gan,
-        /// laplacian, prim_rt, volume, kld); repeatable; new runs only.
+        /// laplacian, prim_rt, volume, kld, pose); repeatable; new runs only.
         #[arg(long = "weight", value_name = "NAME=VALUE")]
         weights: Vec<String>,
         /// Iterations at the start in which only the appearance, colour
@@ -160,10 +160,9 @@ fn run() -> anyhow::Result<i32> {
             quiet,
         } => {
             let variant = Variant::parse(&variant)?;
-            if matches!(variant, Variant::NlLcl | Variant::NlTs) {
+            if matches!(variant, Variant::NlTs) {
                 anyhow::bail!(
-                    "variant {} is not implemented yet (its lighting consistency loss / second training stage is missing); use ours, nl or nl-env",
-                    variant.name()
+                    "variant nl-ts is not implemented yet (its second training stage on OLAT predictions is missing); use ours, nl, nl-env or nl-lcl"
                 );
             }
             let stop = Arc::new(AtomicBool::new(false));

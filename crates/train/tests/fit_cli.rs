@@ -322,3 +322,27 @@ fn mismatched_datasets_and_bad_input_are_refused() {
         assert!(String::from_utf8_lossy(&h.stdout).contains("--data"));
     }
 }
+
+#[test]
+fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_ts_is_refused() {
+    let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
+    let out = tmp("run-lcl");
+    fit(&data, &out, 3, &["--variant", "nl-lcl", "--preview-every", "0"]);
+    let rows = csv_rows(&out);
+    let lcl = column(&rows, "lcl");
+    assert_eq!(lcl.len(), 3);
+    assert!(lcl.iter().all(|v| v.is_finite() && *v > 0.0), "{lcl:?}");
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        tmp("run-ts").to_str().unwrap(),
+        "--variant",
+        "nl-ts",
+        "--quiet",
+    ]);
+    assert!(e.contains("nl-ts is not implemented"), "{e}");
+}

@@ -351,6 +351,7 @@ fn total_applies_the_config_weights_and_skips_zero_ones() {
         prim_rt: 0.0,
         volume: 0.0,
         kld: 0.0,
+        pose: 0.0,
     };
     let t = total_loss(&off, &set, None, inputs);
     assert!(t.named().is_empty() && t.total_value == 0.0);
@@ -371,6 +372,7 @@ fn total_clips_rendered_rays() {
         prim_rt: 0.0,
         volume: 0.0,
         kld: 0.0,
+        pose: 0.0,
     };
     let inputs = |p: Tensor<2>| LossInputs {
         outputs: &out,

@@ -5,7 +5,7 @@
 //! ```text
 //! inputs   z [B, z_dim]   light [B, n_lights]   view_dir [B, 3]
 //!
-//! mesh        Gemm-LeakyRelu-Gemm-LeakyRelu-Gemm (z), Reshape [B, n_mesh, 3],
+//! mesh        Gemm-LeakyRelu-Gemm-LeakyRelu-Gemm (z), x 0.01, Reshape [B, n_mesh, 3],
 //!             Add template                               -> vertices [B, n_mesh, 3]
 //! transform   Gemm (z), Reshape [B, C0, 4, 4], (LeakyRelu, ConvTranspose
 //!             [+ untied bias Add])* , Reshape [B, 9, k^2] -> transforms [B, 9, n_prim]
@@ -47,6 +47,7 @@ use super::{onnx_dims, onnx_error};
 use crate::model::AvatarModel;
 use crate::model::appearance::LINEAR_BRANCH_SCALE;
 use crate::model::layers::LEAKY_SLOPE;
+use crate::model::mesh::DV_SCALE;
 
 /// The graph's name and the ONNX model's `travatar.graph` metadata.
 pub const DECODERS_GRAPH: &str = "travatar_decoders";
@@ -143,6 +144,8 @@ pub fn decoders_model(model: &AvatarModel, config: &AvatarConfig) -> Result<Mode
     let h = linear(&mut g, h, &mesh.fc2, "mesh.fc2")?;
     let h = lrelu(&mut g, h, slope);
     let h = linear(&mut g, h, &mesh.fc3, "mesh.fc3")?;
+    let scale = g.scalar(DV_SCALE);
+    let h = g.mul(h, scale);
     let dv = g.reshape(h, &[0, config.n_mesh as i64, 3]);
     let template = weight(&mut g, "mesh.template", model.template.clone())?;
     let vertices = g.add(dv, template);

@@ -10,6 +10,8 @@
 //! | primitive rotation / translation | [`primitive`] | 10 | transform decoder output |
 //! | volume prior | [`primitive`] | 0.01 | transform decoder output |
 //! | KL divergence | [`kld`] | 0.001 | encoder `mu`, `log sigma` |
+//! | lighting consistency (`nl-lcl` only) | [`consistency`] | 1 | appearance slab |
+//! | known head pose (not the paper's; datasets with poses) | `train::objective` | 100 | encoder pose |
 //!
 //! Every term is a plain function (or a struct holding the constants it
 //! precomputes) returning a scalar tensor `[1]` that gradients flow through.
@@ -18,6 +20,7 @@
 //! term's unweighted value as `f32` for logging and the weighted sum for
 //! `backward`.
 
+pub mod consistency;
 pub mod gan;
 pub mod kld;
 pub mod laplacian;
@@ -27,6 +30,7 @@ pub mod tensor_file;
 pub mod total;
 pub mod vgg;
 
+pub use consistency::lighting_consistency;
 pub use gan::{
     GanKind, PatchDiscriminator, PatchDiscriminatorConfig, discriminator_loss, generator_loss,
 };

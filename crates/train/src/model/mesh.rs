@@ -8,6 +8,13 @@ use burn::tensor::activation::leaky_relu;
 
 use super::layers::LEAKY_SLOPE;
 
+/// The output layer's values are scaled by this to give `dv` (as MVP scales
+/// its primitive deltas by 0.01). Measured reason: Adam's first steps move
+/// every weight by about the learning rate, so an unscaled output layer of
+/// `hidden` inputs moved vertices by up to `hidden x lr` model units a step
+/// (33 mm at lr 1e-3) and the mesh tore apart when it started to learn.
+pub const DV_SCALE: f32 = 0.01;
+
 /// Configuration of [`MeshDecoder`].
 #[derive(Config, Debug)]
 pub struct MeshDecoderConfig {
@@ -19,7 +26,8 @@ pub struct MeshDecoderConfig {
     pub n_mesh: usize,
 }
 
-/// `Linear(z, h) -> LeakyReLU -> Linear(h, h) -> LeakyReLU -> Linear(h, 3 n_mesh)`.
+/// `Linear(z, h) -> LeakyReLU -> Linear(h, h) -> LeakyReLU -> Linear(h, 3 n_mesh)`,
+/// times [`DV_SCALE`].
 #[derive(Module, Debug)]
 pub struct MeshDecoder {
     /// First layer.
@@ -50,7 +58,10 @@ impl MeshDecoder {
         let [b, _] = z.dims();
         let h = leaky_relu(self.fc1.forward(z), LEAKY_SLOPE);
         let h = leaky_relu(self.fc2.forward(h), LEAKY_SLOPE);
-        self.fc3.forward(h).reshape([b, self.n_mesh, 3])
+        self.fc3
+            .forward(h)
+            .mul_scalar(DV_SCALE)
+            .reshape([b, self.n_mesh, 3])
     }
 }
 

@@ -190,8 +190,9 @@ fn set_weight(w: &mut LossWeights, spec: &str) -> Result<()> {
         "prim_rt" => &mut w.prim_rt,
         "volume" => &mut w.volume,
         "kld" => &mut w.kld,
+        "pose" => &mut w.pose,
         other => bail!(
-            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume or kld)"
+            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume, kld or pose)"
         ),
     };
     *slot = v;

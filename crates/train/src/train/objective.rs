@@ -13,11 +13,13 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use crate::loss::lighting_consistency;
 use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use glam::Vec3;
+use rand::{Rng, SeedableRng};
 use travatar_core::dataset::{Backgrounds, Dataset};
 use travatar_core::imageio::LinearImage;
 use travatar_core::mesh::Mesh;
@@ -59,6 +61,10 @@ impl StepLog {
     }
 }
 
+/// Weight of the `nl-lcl` variant's lighting-consistency term (in L1's
+/// units; the paper gives none).
+pub const LCL_WEIGHT: f64 = 1.0;
+
 /// The default patch side for images of `w x h`: the largest power of two
 /// at most half the smaller side, capped at 64; 0 (no patches) below 16.
 pub fn default_patch(w: usize, h: usize) -> usize {
@@ -76,6 +82,12 @@ pub fn default_patch(w: usize, h: usize) -> usize {
 /// The loss of a run; see the module docs.
 pub struct Objective {
     ds_frames: Vec<(u64, Vec<f32>)>,
+    /// Per frame (as `ds_frames`), the known head pose in model space
+    /// relative to the first frame (`R` row major, `t` model units), when
+    /// the dataset has one for every frame and the pose weight is on.
+    poses: Option<Vec<[f32; 12]>>,
+    /// The `nl-lcl` variant's lighting-consistency term is on.
+    lcl: bool,
     encoder: [String; 3],
     res: usize,
     n_lights: usize,
@@ -193,6 +205,18 @@ impl Objective {
                 names.push(n);
             }
         }
+        let poses = if c.loss.pose > 0.0 {
+            known_poses(ds, origin, c.volradius_mm)
+        } else {
+            None
+        };
+        if poses.is_some() {
+            names.push("pose");
+        }
+        let lcl = info.variant == "nl-lcl";
+        if lcl {
+            names.push("lcl");
+        }
         if disc.is_some() {
             names.push("discriminator");
         }
@@ -203,6 +227,8 @@ impl Objective {
                 .iter()
                 .map(|f| (f.index, f.light.clone()))
                 .collect(),
+            poses,
+            lcl,
             encoder: info.encoder_cameras.clone(),
             res: c.encoder_res,
             n_lights: c.n_lights,
@@ -358,10 +384,13 @@ impl Objective {
             dirs.extend(view_direction(cam, self.origin).to_array());
             eps.extend_from_slice(&it.eps);
         }
+        let light = Tensor::<2>::from_data(TensorData::new(light, [b, nl]), &device);
+        let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
+        let step_inputs = (light.clone(), dirs.clone());
         let out = model.forward(AvatarInputs {
             views: Tensor::from_data(TensorData::new(views, [b, 3, res, res]), &device),
-            light: LightInput::Mono(Tensor::from_data(TensorData::new(light, [b, nl]), &device)),
-            view_dir: Tensor::from_data(TensorData::new(dirs, [b, 3]), &device),
+            light: LightInput::Mono(light),
+            view_dir: dirs,
             eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
         });
         let rays = self.rays(batch).context("sampling the batch's rays")?;
@@ -399,8 +428,42 @@ impl Objective {
                 patches,
             },
         );
-        let named = terms.named();
-        let mut values = vec![terms.total_value as f64];
+        let mut named = terms.named();
+        let mut total = terms.total;
+        let mut total_value = terms.total_value as f64;
+        if let Some(poses) = &self.poses {
+            let target: Vec<f32> = batch.items.iter().flat_map(|it| poses[it.frame]).collect();
+            let target = Tensor::<2>::from_data(TensorData::new(target, [b, 12]), &device);
+            let r = out.motion.rotation.clone().reshape([b, 9]);
+            let t = out.motion.translation.clone().reshape([b, 3]);
+            let pred = Tensor::cat(vec![r, t], 1);
+            let l = (pred - target).powi_scalar(2).sum_dim(1).mean();
+            let v = l.clone().into_scalar::<f32>();
+            total = total + l.mul_scalar(self.weights.pose);
+            total_value += self.weights.pose * v as f64;
+            named.push(("pose", v));
+        }
+        if self.lcl {
+            let (lights, views) = step_inputs.clone();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x1c1);
+            let mask: Vec<f32> = (0..b * nl)
+                .map(|_| if rng.random::<bool>() { 1.0 } else { 0.0 })
+                .collect();
+            let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, nl]), &device);
+            let l = lighting_consistency(
+                &model.appearance,
+                out.z.clone(),
+                lights,
+                views,
+                mask,
+                self.set.image_scale,
+            );
+            let v = l.clone().into_scalar::<f32>();
+            total = total + l.mul_scalar(LCL_WEIGHT);
+            total_value += LCL_WEIGHT * v as f64;
+            named.push(("lcl", v));
+        }
+        let mut values = vec![total_value];
         for n in &self.names[1..] {
             if *n == "discriminator" {
                 values.push(f64::NAN);
@@ -413,7 +476,7 @@ impl Objective {
                     .map_or(f64::NAN, |(_, v)| *v as f64),
             );
         }
-        Ok((terms.total, StepLog { values }))
+        Ok((total, StepLog { values }))
     }
 
     /// Steps the discriminator on the last step's patches; returns its loss.
@@ -475,4 +538,32 @@ impl Objective {
         self.disc = Some((disc, optim.load_record(rec)));
         Ok(())
     }
+}
+
+/// The head pose of every frame in model space relative to the first
+/// frame's (on which the template was placed): with `x = R_f x_head + t_f`
+/// (mm) and the template at `R_0, t_0`, the model's `v = R v_t + t` has
+/// `R = R_f R_0^T` and `t = (R (origin - t_0) + t_f - origin) / volradius`.
+/// `None` unless every frame records a pose.
+fn known_poses(ds: &Dataset, origin: Vec3, volradius: f32) -> Option<Vec<[f32; 12]>> {
+    let frames = ds.frames();
+    let p0 = frames.first()?.head_pose.as_ref()?;
+    let mat = |r: &[[f64; 3]; 3]| glam::DMat3::from_cols_array_2d(r).transpose();
+    let r0 = mat(&p0.r);
+    let t0 = glam::DVec3::from(p0.t);
+    let o = origin.as_dvec3();
+    frames
+        .iter()
+        .map(|f| {
+            let p = f.head_pose.as_ref()?;
+            let r = mat(&p.r) * r0.transpose();
+            let t = (r * (o - t0) + glam::DVec3::from(p.t) - o) / volradius as f64;
+            let rows = r.transpose().to_cols_array();
+            let mut v = [0f32; 12];
+            for (k, x) in rows.iter().chain(t.to_array().iter()).enumerate() {
+                v[k] = *x as f32;
+            }
+            Some(v)
+        })
+        .collect()
 }
