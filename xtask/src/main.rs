@@ -5,7 +5,10 @@
 //!   Runtime library from PyPI's `onnxruntime` wheel into `target/onnxruntime/`),
 //!   says exactly what to install where it cannot, then runs the whole suite
 //!   (`cargo test --workspace ARGS...`).
-//! - `cargo xtask demo [--out DIR]`: the main job on the shipped default.
+//! - `cargo xtask demo [--headless] [--out DIR] [--frames N]`: the main job on
+//!   the shipped default (the demo avatar relit by each shipped map and
+//!   animated by the shipped clip; PNGs and a contact sheet where there is no
+//!   window).
 
 mod demo;
 mod setup;
@@ -23,7 +26,7 @@ fn main() -> ExitCode {
                 "usage: cargo xtask <command>\n\n\
                  commands:\n  \
                  test [ARGS...]   install what the tests need, then cargo test --workspace ARGS...\n  \
-                 demo [--out DIR] the main job on the shipped default (pictures under target/demo/)\n  \
+                 demo [--headless] [--out DIR] [--frames N]  the demo avatar relit and animated (PNGs under target/demo/)\n  \
                  setup            only install what the tests need"
             );
             return ExitCode::from(2);
