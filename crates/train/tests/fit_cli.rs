@@ -327,7 +327,12 @@ fn mismatched_datasets_and_bad_input_are_refused() {
 fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_ts_is_refused() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
     let out = tmp("run-lcl");
-    fit(&data, &out, 3, &["--variant", "nl-lcl", "--preview-every", "0"]);
+    fit(
+        &data,
+        &out,
+        3,
+        &["--variant", "nl-lcl", "--preview-every", "0"],
+    );
     let rows = csv_rows(&out);
     let lcl = column(&rows, "lcl");
     assert_eq!(lcl.len(), 3);
