@@ -406,3 +406,26 @@ fn check_tensors_names_the_mismatch() {
     let e = interface::check_tensors("decoders.onnx", "input", &declared, &actual).unwrap_err();
     assert!(e.contains("the model has no input `z`"), "{e}");
 }
+
+#[test]
+fn reads_a_zip_from_memory() {
+    let p = package(true);
+    let path = tmp("memory.travatar");
+    p.write(&path, PackageForm::Zip).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let name = Path::new("avatars/memory.travatar");
+    assert_eq!(Package::from_zip_bytes(name, bytes.clone()).unwrap(), p);
+    // The same refusals as from a file, naming the given name.
+    let e = Package::from_zip_bytes(name, bytes[..bytes.len() / 2].to_vec())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("avatars/memory.travatar") && e.contains("not a readable zip archive"),
+        "{e}"
+    );
+    edit_manifest(&path, |m| m["lights"]["count"] = serde_json::json!(3));
+    let e = Package::from_zip_bytes(name, std::fs::read(&path).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("avatars/memory.travatar") && e.contains("lights.count"), "{e}");
+}

@@ -111,21 +111,30 @@ impl Package {
     /// file). Errors name the package, the file in it and the field or
     /// tensor that is wrong.
     pub fn read(path: &Path) -> Result<Package> {
-        let mut source = if path.is_dir() {
-            Source::Folder(path.to_path_buf())
+        if path.is_dir() {
+            Package::from_source(path, Source::Folder(path.to_path_buf()))
         } else {
-            let bytes = io::read(path)?;
-            let zip = zip::ZipArchive::new(Cursor::new(bytes)).map_err(|e| {
-                Error::format(
-                    path,
-                    format!(
-                        "not a readable zip archive ({e}); a .travatar package is a zip file \
-                         or a folder"
-                    ),
-                )
-            })?;
-            Source::Zip(Box::new(zip))
-        };
+            Package::from_zip_bytes(path, io::read(path)?)
+        }
+    }
+
+    /// Reads and validates a zipped package held in memory (an engine's
+    /// asset bytes); `name` (a path or asset path) names it in errors, which
+    /// are those of [`Package::read`].
+    pub fn from_zip_bytes(name: &Path, bytes: Vec<u8>) -> Result<Package> {
+        let zip = zip::ZipArchive::new(Cursor::new(bytes)).map_err(|e| {
+            Error::format(
+                name,
+                format!(
+                    "not a readable zip archive ({e}); a .travatar package is a zip file \
+                     or a folder"
+                ),
+            )
+        })?;
+        Package::from_source(name, Source::Zip(Box::new(zip)))
+    }
+
+    fn from_source(path: &Path, mut source: Source) -> Result<Package> {
         let fail = |m: String| Error::format(path, m);
         let manifest_bytes = source.get(MANIFEST_FILE).map_err(fail)?;
         let manifest = parse_manifest(&manifest_bytes).map_err(fail)?;
