@@ -2,36 +2,59 @@
 //! (SIGGRAPH Asia 2023), as a Bevy 0.19 plugin.
 //!
 //! [`TravatarPlugin`] is made of one sub-plugin per concern, as
-//! bevy_gaussian_splatting does. Today it holds [`TravatarRenderPlugin`]:
-//! every entity with an [`AvatarPrimitives`] (one decoded frame in model
-//! space) and a `Transform` (the head pose, metres) is ray-marched in every
-//! 3D camera, occluding and occluded by the scene's meshes. The package
-//! loading, lighting, decoding and driving sub-plugins plug into the same
-//! seam: they produce `AvatarPrimitives`.
+//! bevy_gaussian_splatting does:
+//!
+//! | plugin | does |
+//! |---|---|
+//! | [`AvatarAssetPlugin`] | loads `.travatar` packages as [`AvatarModel`] assets (refusing broken or mismatched ones with a message naming what is wrong) |
+//! | [`AvatarDrivePlugin`] | turns each [`Avatar`]'s [`AvatarDrive`] into an expression code |
+//! | [`AvatarLightingPlugin`] | turns each avatar's [`AvatarLighting`] (light vector, SH, HDR map, the camera's skybox) into the package's light vector |
+//! | [`AvatarDecodePlugin`] | runs the package's decoders (ONNX Runtime, [`runtime`]) off the main thread and sets each avatar's [`AvatarPrimitives`] |
+//! | [`TravatarRenderPlugin`] | ray-marches every [`AvatarPrimitives`] entity in every 3D camera, occluding and occluded by the scene's meshes |
+//!
+//! An entity with an [`AvatarPrimitives`] (one decoded frame in model space)
+//! and a `Transform` is drawn whatever produced the frame; an [`Avatar`]
+//! (a package handle, a drive, a head pose) gets its frames from the
+//! decoders.
 //!
 //! Conventions (millimetres and OpenCV cameras in data, metres and Bevy
 //! cameras here) are converted in [`coords`] only. [`travatar_core`], the
 //! engine-free core, is re-exported as [`core`].
 
+pub mod asset;
 pub mod avatar;
 pub mod coords;
+pub mod decode;
+pub mod drive;
 pub mod headless;
+pub mod lighting;
 pub mod render;
+pub mod runtime;
 
+pub use asset::{AvatarAssetPlugin, AvatarModel, AvatarModelLoader};
 pub use avatar::{AvatarFrame, AvatarPrimitives};
+pub use decode::{AvatarCamera, AvatarDecodePlugin, DecodeState};
+pub use drive::{Avatar, AvatarDrive, AvatarDrivePlugin, BankEntry};
+pub use lighting::{AvatarLighting, AvatarLightingPlugin, LightSource, ResolvedLight};
 pub use render::{MarchLimits, TravatarRenderPlugin};
 pub use travatar_core as core;
 pub use travatar_core::{Error, Result};
 
-use bevy::app::{App, Plugin};
+use bevy::app::{PluginGroup, PluginGroupBuilder};
 
 /// The whole plugin: add it after Bevy's `DefaultPlugins` (it needs the
-/// asset, render and core pipeline plugins).
+/// asset, render and core pipeline plugins). A plugin group: single
+/// sub-plugins can be replaced or disabled (`TravatarPlugin.build().disable::<..>()`).
 #[derive(Default)]
 pub struct TravatarPlugin;
 
-impl Plugin for TravatarPlugin {
-    fn build(&self, app: &mut App) {
-        app.add_plugins(TravatarRenderPlugin);
+impl PluginGroup for TravatarPlugin {
+    fn build(self) -> PluginGroupBuilder {
+        PluginGroupBuilder::start::<Self>()
+            .add(AvatarAssetPlugin::default())
+            .add(AvatarDrivePlugin)
+            .add(AvatarLightingPlugin)
+            .add(AvatarDecodePlugin)
+            .add(TravatarRenderPlugin)
     }
 }

@@ -25,6 +25,11 @@ pub static SERIAL: Mutex<()> = Mutex::new(());
 
 /// A headless app with the plugin; pipelines compile synchronously.
 pub fn app() -> App {
+    app_with_assets(None)
+}
+
+/// [`app`] whose asset folder is `assets` (an absolute path) when given.
+pub fn app_with_assets(assets: Option<&std::path::Path>) -> App {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         let dir = std::env::temp_dir().join("travatar-xdg");
         let _ = std::fs::create_dir_all(&dir);
@@ -46,6 +51,13 @@ pub fn app() -> App {
             })
             .set(RenderPlugin {
                 synchronous_pipeline_compilation: true,
+                ..default()
+            })
+            .set(AssetPlugin {
+                file_path: assets.map_or_else(
+                    || AssetPlugin::default().file_path,
+                    |p| p.to_string_lossy().into_owned(),
+                ),
                 ..default()
             }),
     )

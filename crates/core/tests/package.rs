@@ -427,5 +427,8 @@ fn reads_a_zip_from_memory() {
     let e = Package::from_zip_bytes(name, std::fs::read(&path).unwrap())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("avatars/memory.travatar") && e.contains("lights.count"), "{e}");
+    assert!(
+        e.contains("avatars/memory.travatar") && e.contains("lights.count"),
+        "{e}"
+    );
 }

@@ -1,0 +1,336 @@
+//! Lighting: each avatar's [`AvatarLighting`] (a source, an exposure, a
+//! rotation, automatic exposure) becomes the light vector the decoders take
+//! ([`ResolvedLight`]), in the package's rig order.
+//!
+//! Sources ([`LightSource`]): a uniform environment, an explicit light
+//! vector, SH coefficients (DPR's convention, [`travatar_core::envmap::sh`]),
+//! a lat-long HDR map (a Bevy `Image` or a `.exr`/`.hdr` file read by
+//! [`travatar_core::envmap`]), or the main camera's `Skybox` (else its
+//! `EnvironmentMapLight`) cubemap, read on the CPU. Maps become light
+//! vectors as `travatar-capture lights` does: per light, the solid-angle
+//! weighted mean radiance of its cell ([`travatar_core::envmap::CellTable`],
+//! cached per map size and rotation).
+//!
+//! The vector is recomputed only when something it depends on changes: the
+//! component, the model (loaded or reloaded), or the source image (loaded or
+//! modified; for the camera source, the camera's cubemap handle).
+//!
+//! The light vector is taken in the world frame with the avatar upright and
+//! facing +z, as in the capture: turning the environment is
+//! [`AvatarLighting::rotation_deg`]; an avatar's own rotation is not
+//! compensated.
+
+pub mod convert;
+
+use crate::asset::AvatarModel;
+use crate::decode::AvatarCamera;
+use crate::drive::Avatar;
+use crate::runtime::LightInput;
+use bevy::asset::UntypedAssetId;
+use bevy::light::{EnvironmentMapLight, Skybox};
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use convert::{auto_exposure_gain, image_to_envmap, scaled};
+use std::path::PathBuf;
+use std::sync::Arc;
+use travatar_core::envmap::sh::sh_to_light_vector;
+use travatar_core::envmap::{CellMode, EnvMap, LightVector, TableCache};
+
+/// Size of the lat-long table used for SH sources' cell solid angles.
+const SH_TABLE: (usize, usize) = (128, 64);
+
+/// Where an avatar's light comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LightSource {
+    /// A uniform environment of this linear RGB radiance.
+    Uniform([f32; 3]),
+    /// An explicit light vector (rig order, one entry per light of the
+    /// package; not rotated).
+    Vector(LightVector),
+    /// DPR spherical harmonics, 9 coefficients per colour channel (RGB).
+    Sh([[f64; 9]; 3]),
+    /// A lat-long HDR map held as a Bevy image (its pixels on the CPU).
+    Equirect(Handle<Image>),
+    /// A lat-long `.exr` or `.hdr` file, read once.
+    EquirectFile(PathBuf),
+    /// The main camera's `Skybox` cubemap, else its `EnvironmentMapLight`
+    /// specular map (mip 0), read on the CPU.
+    CameraEnvironment,
+}
+
+/// An avatar's lighting (required by [`Avatar`]; the default is a uniform
+/// environment at the training frames' mean brightness).
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct AvatarLighting {
+    /// The source.
+    pub source: LightSource,
+    /// Exposure in stops: the light vector is multiplied by `2^exposure_ev`
+    /// (after the automatic exposure).
+    pub exposure_ev: f32,
+    /// Turns map and SH sources about +y, degrees (`--rotate` of
+    /// `travatar-capture lights`).
+    pub rotation_deg: f32,
+    /// Scales the vector so that its total is the package's
+    /// `light_scale.mean_sum` (docs/package.md), so that maps of any
+    /// brightness light the avatar as the average training frame did.
+    pub auto_exposure: bool,
+}
+
+impl Default for AvatarLighting {
+    fn default() -> Self {
+        AvatarLighting::new(LightSource::Uniform([1.0; 3]))
+    }
+}
+
+impl AvatarLighting {
+    /// `source` with automatic exposure, 0 EV, no rotation.
+    pub fn new(source: LightSource) -> Self {
+        AvatarLighting {
+            source,
+            exposure_ev: 0.0,
+            rotation_deg: 0.0,
+            auto_exposure: true,
+        }
+    }
+
+    /// An explicit vector in the training's units (no automatic exposure).
+    pub fn vector(light: LightVector) -> Self {
+        AvatarLighting {
+            auto_exposure: false,
+            ..AvatarLighting::new(LightSource::Vector(light))
+        }
+    }
+}
+
+/// The light vector an avatar's decodes use, or why there is none (logged
+/// once when it appears).
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct ResolvedLight(pub Result<LightInput, String>);
+
+/// What a [`ResolvedLight`] was computed from, beyond the component itself.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct LightingKey {
+    model: AssetId<AvatarModel>,
+    model_generation: u64,
+    image: Option<(UntypedAssetId, u64)>,
+}
+
+/// Caches of the lighting system: cell tables and files read.
+#[derive(Default)]
+pub struct LightingCache {
+    tables: TableCache,
+    files: HashMap<PathBuf, Result<Arc<EnvMap>, String>>,
+}
+
+/// The light vector of `lighting` for `model`; `image` is the source image
+/// (the map, or the camera's cubemap) when the source needs one.
+pub fn light_vector(
+    lighting: &AvatarLighting,
+    model: &AvatarModel,
+    image: Option<(&Image, &str)>,
+    cache: &mut LightingCache,
+) -> Result<LightVector, String> {
+    let n = model.n_lights();
+    let dirs = model.light_directions();
+    let rotate = lighting.rotation_deg as f64;
+    let from_map = |map: &EnvMap, cache: &mut LightingCache| {
+        let table = cache
+            .tables
+            .get(&dirs, map.width, map.height, CellMode::Sphere, rotate)
+            .map_err(|e| e.to_string())?;
+        table.convert(map, 0.0).map_err(|e| e.to_string())
+    };
+    let raw = match &lighting.source {
+        LightSource::Uniform(rgb) => LightVector {
+            r: vec![rgb[0]; n],
+            g: vec![rgb[1]; n],
+            b: vec![rgb[2]; n],
+        },
+        LightSource::Vector(v) => {
+            if v.r.len() != n || v.g.len() != n || v.b.len() != n {
+                return Err(format!(
+                    "the light vector has {}/{}/{} (r/g/b) lights, the package has {n}",
+                    v.r.len(),
+                    v.g.len(),
+                    v.b.len()
+                ));
+            }
+            if v.r
+                .iter()
+                .chain(&v.g)
+                .chain(&v.b)
+                .any(|x| !x.is_finite() || *x < 0.0)
+            {
+                return Err("the light vector has negative or non-finite intensities".into());
+            }
+            v.clone()
+        }
+        LightSource::Sh(coeffs) => {
+            let table = cache
+                .tables
+                .get(&dirs, SH_TABLE.0, SH_TABLE.1, CellMode::Sphere, rotate)
+                .map_err(|e| e.to_string())?;
+            let ch = |c: usize| {
+                sh_to_light_vector(&coeffs[c], table.light_directions(), table.solid_angles())
+                    .map_err(|e| e.to_string())
+            };
+            LightVector {
+                r: ch(0)?,
+                g: ch(1)?,
+                b: ch(2)?,
+            }
+        }
+        LightSource::EquirectFile(path) => {
+            let map = cache
+                .files
+                .entry(path.clone())
+                .or_insert_with(|| {
+                    EnvMap::load(path)
+                        .map(|(m, _)| Arc::new(m))
+                        .map_err(|e| e.to_string())
+                })
+                .clone()?;
+            from_map(&map, cache)?
+        }
+        LightSource::Equirect(_) | LightSource::CameraEnvironment => {
+            let (image, what) = image.ok_or_else(|| match lighting.source {
+                LightSource::CameraEnvironment => {
+                    "the main camera has no Skybox or EnvironmentMapLight image".to_string()
+                }
+                _ => "the environment image is not loaded".to_string(),
+            })?;
+            from_map(&image_to_envmap(image, what)?, cache)?
+        }
+    };
+    let mut gain = (lighting.exposure_ev as f64).exp2() as f32;
+    if lighting.auto_exposure {
+        gain *= auto_exposure_gain(&raw, model.manifest.light_scale.mean_sum);
+    }
+    if !gain.is_finite() {
+        return Err(format!(
+            "exposure {} EV is out of range",
+            lighting.exposure_ev
+        ));
+    }
+    Ok(scaled(&raw, gain))
+}
+
+/// The image a source reads, from the main camera for
+/// [`LightSource::CameraEnvironment`].
+fn source_image(
+    source: &LightSource,
+    camera: Option<(Option<&Skybox>, Option<&EnvironmentMapLight>)>,
+) -> Option<Handle<Image>> {
+    match source {
+        LightSource::Equirect(h) => Some(h.clone()),
+        LightSource::CameraEnvironment => {
+            let (sky, env) = camera?;
+            sky.and_then(|s| s.image.clone())
+                .or_else(|| env.map(|e| e.specular_map.clone()))
+        }
+        _ => None,
+    }
+}
+
+/// Recomputes each avatar's [`ResolvedLight`] when its inputs change.
+#[allow(clippy::too_many_arguments)]
+pub fn update_lighting(
+    mut commands: Commands,
+    models: Res<Assets<AvatarModel>>,
+    images: Res<Assets<Image>>,
+    mut image_events: MessageReader<AssetEvent<Image>>,
+    mut model_events: MessageReader<AssetEvent<AvatarModel>>,
+    mut generations: Local<HashMap<UntypedAssetId, u64>>,
+    mut cache: Local<LightingCache>,
+    cameras: Query<
+        (
+            Entity,
+            &Camera,
+            Has<AvatarCamera>,
+            Option<&Skybox>,
+            Option<&EnvironmentMapLight>,
+        ),
+        With<Camera3d>,
+    >,
+    avatars: Query<(
+        Entity,
+        &Avatar,
+        Ref<AvatarLighting>,
+        Option<&LightingKey>,
+        Option<&ResolvedLight>,
+    )>,
+) {
+    for e in image_events.read() {
+        if let AssetEvent::Added { id }
+        | AssetEvent::Modified { id }
+        | AssetEvent::LoadedWithDependencies { id } = e
+        {
+            *generations.entry(id.untyped()).or_default() += 1;
+        }
+    }
+    for e in model_events.read() {
+        if let AssetEvent::LoadedWithDependencies { id } | AssetEvent::Modified { id } = e {
+            *generations.entry(id.untyped()).or_default() += 1;
+        }
+    }
+    let main = crate::decode::main_camera(cameras.iter().map(|(e, c, m, ..)| (e, c, m)));
+    let camera = main
+        .and_then(|e| cameras.get(e).ok())
+        .map(|(_, _, _, s, l)| (s, l));
+    for (entity, avatar, lighting, key, current) in &avatars {
+        let Some(model) = models.get(&avatar.model) else {
+            continue;
+        };
+        let handle = source_image(&lighting.source, camera);
+        let new_key = LightingKey {
+            model: avatar.model.id(),
+            model_generation: generations
+                .get(&avatar.model.id().untyped())
+                .copied()
+                .unwrap_or(0),
+            image: handle.as_ref().map(|h| {
+                let id = h.id().untyped();
+                (id, generations.get(&id).copied().unwrap_or(0))
+            }),
+        };
+        if current.is_some() && !lighting.is_changed() && key == Some(&new_key) {
+            continue;
+        }
+        let what = match &lighting.source {
+            LightSource::CameraEnvironment => "the main camera's environment cubemap".to_string(),
+            _ => handle
+                .as_ref()
+                .and_then(|h| h.path().map(|p| p.to_string()))
+                .unwrap_or_else(|| "the environment image".to_string()),
+        };
+        let image = match &handle {
+            Some(h) => match images.get(h) {
+                Some(i) => Some((i, what.as_str())),
+                // Still loading: its load event will bring us back.
+                None => continue,
+            },
+            None => None,
+        };
+        let light = light_vector(&lighting, model, image, &mut cache)
+            .map(|v| LightInput::from_channels(v.r, v.g, v.b));
+        if let Err(e) = &light {
+            error!("avatar {entity}: lighting: {e}");
+        }
+        commands
+            .entity(entity)
+            .insert((ResolvedLight(light), new_key));
+    }
+}
+
+/// Keeps every avatar's [`ResolvedLight`] up to date ([`update_lighting`],
+/// in `PostUpdate` before decoding).
+pub struct AvatarLightingPlugin;
+
+impl Plugin for AvatarLightingPlugin {
+    fn build(&self, app: &mut App) {
+        app.add_systems(
+            PostUpdate,
+            update_lighting.before(crate::decode::DecodeSystems),
+        );
+    }
+}

@@ -1,0 +1,261 @@
+//! Packages as assets and decoding: the loader refuses broken and
+//! mismatched packages with messages that say what is wrong; the tiny
+//! fixture (`tests/data/tiny.travatar`) decodes through ONNX Runtime into a
+//! frame that renders headless, while a broken package next to it only
+//! logs an error.
+//!
+//! Decoding needs ONNX Runtime (`ORT_DYLIB_PATH`): without it the tests
+//! that decode print a note and pass, unless `TRAVATAR_REQUIRE_ORT=1`
+//! (set by `cargo xtask test`), where they fail saying what is missing.
+
+mod common;
+
+use bevy::asset::LoadState;
+use bevy::prelude::*;
+use common::*;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use travatar::core::package::{MANIFEST_FILE, Package};
+use travatar::core::raymarch::look_at;
+use travatar::runtime::environment;
+use travatar::{Avatar, AvatarAssetPlugin, AvatarModel, AvatarPrimitives, DecodeState};
+
+const FIXTURE: &str = "tests/data/tiny.travatar";
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(FIXTURE)
+}
+
+/// A fresh folder for this test's packages.
+fn folder(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("travatar-avatar-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// True when ONNX Runtime can be used; else prints why (and panics when
+/// `TRAVATAR_REQUIRE_ORT=1`).
+fn have_runtime(test: &str) -> bool {
+    match environment() {
+        Ok(_) => true,
+        Err(why) => {
+            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
+                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
+            }
+            eprintln!("note: skipping {test}: {why}");
+            false
+        }
+    }
+}
+
+/// The fixture's bytes with `manifest.json` edited by `f`.
+fn with_manifest(f: impl Fn(&mut serde_json::Value)) -> Vec<u8> {
+    let bytes = std::fs::read(fixture()).unwrap();
+    let mut zin = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+    let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    for i in 0..zin.len() {
+        let mut entry = zin.by_index(i).unwrap();
+        let name = entry.name().to_string();
+        let mut data = Vec::new();
+        entry.read_to_end(&mut data).unwrap();
+        if name == MANIFEST_FILE {
+            let mut v: serde_json::Value = serde_json::from_slice(&data).unwrap();
+            f(&mut v);
+            data = serde_json::to_vec(&v).unwrap();
+        }
+        w.start_file(name, zip::write::FileOptions::default())
+            .unwrap();
+        w.write_all(&data).unwrap();
+    }
+    w.finish().unwrap().into_inner()
+}
+
+/// A manifest that agrees with itself (config, lights, tensors) on 355
+/// lights, over decoders that take 356: only ONNX Runtime can tell.
+fn light_count_unlike_the_decoder(m: &mut serde_json::Value) {
+    m["config"]["n_lights"] = 355.into();
+    m["lights"]["count"] = 355.into();
+    m["lights"]["directions"].as_array_mut().unwrap().pop();
+    m["decoders"]["inputs"][1]["shape"][1] = 355.into();
+}
+
+/// Writes the broken variants of the fixture into `dir`.
+fn write_variants(dir: &Path) {
+    let good = std::fs::read(fixture()).unwrap();
+    std::fs::write(dir.join("good.travatar"), &good).unwrap();
+    std::fs::write(dir.join("truncated.travatar"), &good[..good.len() / 2]).unwrap();
+    std::fs::write(dir.join("not-a-zip.travatar"), b"hello").unwrap();
+    std::fs::write(
+        dir.join("count.travatar"),
+        with_manifest(|m| m["lights"]["count"] = 300.into()),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("decoder.travatar"),
+        with_manifest(light_count_unlike_the_decoder),
+    )
+    .unwrap();
+}
+
+/// Updates `app` until no handle is loading; the final states.
+fn settle(app: &mut App, handles: &[Handle<AvatarModel>]) -> Vec<LoadState> {
+    let t0 = Instant::now();
+    loop {
+        app.update();
+        let server = app.world().resource::<AssetServer>();
+        let states: Vec<LoadState> = handles
+            .iter()
+            .map(|h| server.get_load_state(h).unwrap_or(LoadState::NotLoaded))
+            .collect();
+        if states
+            .iter()
+            .all(|s| matches!(s, LoadState::Loaded | LoadState::Failed(_)))
+        {
+            return states;
+        }
+        assert!(t0.elapsed() < TIMEOUT, "packages still loading: {states:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn failure(state: &LoadState) -> String {
+    match state {
+        LoadState::Failed(e) => {
+            let m = e.to_string();
+            eprintln!("refused: {m}");
+            m
+        }
+        other => panic!("expected a load failure, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_fixture_is_a_valid_package() {
+    let p = Package::read(&fixture()).unwrap();
+    assert_eq!(p.manifest.config.n_lights, p.manifest.lights.count);
+    assert!(!p.manifest.expression_bank.is_empty());
+}
+
+#[test]
+fn loader_refuses_broken_and_mismatched_packages() {
+    let dir = folder("loader");
+    write_variants(&dir);
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: dir.to_string_lossy().into_owned(),
+            ..default()
+        },
+        AvatarAssetPlugin::default(),
+    ));
+    let names = [
+        "good.travatar",
+        "truncated.travatar",
+        "not-a-zip.travatar",
+        "count.travatar",
+        "decoder.travatar",
+    ];
+    let handles: Vec<Handle<AvatarModel>> = {
+        let server = app.world().resource::<AssetServer>();
+        names.iter().map(|n| server.load(*n)).collect()
+    };
+    let states = settle(&mut app, &handles);
+    assert!(matches!(states[0], LoadState::Loaded), "{:?}", states[0]);
+    let models = app.world().resource::<Assets<AvatarModel>>();
+    let good = models.get(&handles[0]).unwrap();
+    assert_eq!(good.n_lights(), 356);
+    assert_eq!(good.layout.n_prim(), good.manifest.config.n_prim);
+    for k in [1, 2] {
+        let e = failure(&states[k]);
+        assert!(
+            e.contains(names[k]) && e.contains("not a readable zip archive"),
+            "{e}"
+        );
+    }
+    let e = failure(&states[3]);
+    assert!(
+        e.contains("count.travatar") && e.contains("lights.count") && e.contains("300"),
+        "{e}"
+    );
+    // The manifest agrees with itself; the decoders do not agree with it.
+    if have_runtime("loader_refuses_broken_and_mismatched_packages (decoder check)") {
+        let e = failure(&states[4]);
+        assert!(
+            e.contains("decoder.travatar")
+                && e.contains("decoders.onnx")
+                && e.contains("`light`")
+                && e.contains("356")
+                && e.contains("355"),
+            "{e}"
+        );
+    } else {
+        assert!(matches!(states[4], LoadState::Loaded));
+    }
+}
+
+#[test]
+fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
+    if !have_runtime("the_fixture_decodes_and_renders") {
+        return;
+    }
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = folder("render");
+    write_variants(&dir);
+    let mut app = app_with_assets(Some(&dir));
+    let (w, h) = (96, 80);
+    let cam = look_at(
+        "front",
+        w,
+        h,
+        1.6 * h as f64,
+        bevy::math::DVec3::new(0.0, 0.0, 1000.0),
+        bevy::math::DVec3::ZERO,
+        bevy::math::DVec3::Y,
+    );
+    let image = target(&mut app, w, h);
+    let bg = [0.1, 0.2, 0.3];
+    let sink = spawn_camera(&mut app, &cam, image, bg, 0);
+    let (good, broken) = {
+        let server = app.world().resource::<AssetServer>();
+        (
+            server.load::<AvatarModel>("good.travatar"),
+            server.load::<AvatarModel>("decoder.travatar"),
+        )
+    };
+    let avatar = app.world_mut().spawn(Avatar::new(good)).id();
+    let other = app
+        .world_mut()
+        .spawn((Avatar::new(broken), Transform::from_xyz(0.3, 0.0, 0.0)))
+        .id();
+    start(&mut app);
+    let f = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
+    let world = app.world_mut();
+    let frame = world.get::<AvatarPrimitives>(avatar).unwrap().0.clone();
+    let state = world.get::<DecodeState>(avatar).unwrap();
+    eprintln!(
+        "decoded {} primitives, m = {}, in {:?}; bounds {:?}",
+        frame.primitives().len(),
+        frame.m(),
+        state.last_duration,
+        travatar::core::primitives::aabb_of(frame.primitives())
+    );
+    assert!(world.get::<AvatarPrimitives>(other).is_none());
+    let rgb = f.to_linear_rgb().unwrap();
+    let covered = rgb
+        .chunks_exact(3)
+        .filter(|p| (0..3).any(|c| (p[c] - bg[c]).abs() > 1e-3))
+        .count();
+    eprintln!("{covered} of {} pixels show the avatar", w * h);
+    assert!(
+        covered > (w * h / 50) as usize,
+        "the avatar covers too little"
+    );
+    // The app keeps running with the broken package.
+    for _ in 0..5 {
+        app.update();
+    }
+}
