@@ -61,6 +61,7 @@ pub struct DecodeState {
     task: Option<Task<Result<(AvatarFrame, Duration), String>>>,
     last: Option<Request>,
     reported: Option<String>,
+    current: bool,
     /// Wall time of the last finished decode (inference and composition).
     pub last_duration: Option<Duration>,
     /// Decodes finished and applied.
@@ -68,6 +69,17 @@ pub struct DecodeState {
 }
 
 impl DecodeState {
+    /// True while a decode runs.
+    pub fn in_flight(&self) -> bool {
+        self.task.is_some()
+    }
+
+    /// True when the avatar shows the decode of this frame's inputs (as of
+    /// the last decoding pass): nothing is in flight and nothing changed.
+    pub fn is_current(&self) -> bool {
+        self.current
+    }
+
     fn report(&mut self, entity: Entity, message: String) {
         if self.reported.as_ref() != Some(&message) {
             error!("avatar {entity}: {message}");
@@ -199,8 +211,11 @@ pub fn decode_avatars(
             head_translation_m: avatar.head_pose.translation,
         };
         if state.last.as_ref() == Some(&request) {
+            // The shown frame is this request's unless its decode failed.
+            state.current = state.reported.is_none();
             continue;
         }
+        state.current = false;
         let composer = Composer {
             layout: model.layout.clone(),
             m: model.manifest.config.m,

@@ -64,6 +64,20 @@ impl CapturedFrame {
         }
     }
 
+    /// Writes the frame as an 8-bit sRGB PNG (linear values clamped to
+    /// `[0, 1]`); fails for formats [`CapturedFrame::to_linear_rgba`] does
+    /// not read.
+    pub fn save_png(&self, path: &std::path::Path) -> travatar_core::Result<()> {
+        let rgb = self.to_linear_rgb().ok_or_else(|| {
+            travatar_core::Error::invalid(format!(
+                "{}: cannot write a {:?} frame as PNG",
+                path.display(),
+                self.format
+            ))
+        })?;
+        travatar_core::scene::write_png(path, self.width as usize, self.height as usize, &rgb, true)
+    }
+
     /// Linear RGB, 3 floats per pixel (alpha dropped).
     pub fn to_linear_rgb(&self) -> Option<Vec<f32>> {
         let rgba = self.to_linear_rgba()?;
@@ -202,4 +216,64 @@ fn read_back(
         });
     }
     count.0 += 1;
+}
+
+/// A windowless app with Bevy's default plugins (no pipelined rendering,
+/// pipelines compiled synchronously, so the first frames already show
+/// everything), [`crate::TravatarPlugin`] and [`HeadlessCapturePlugin`];
+/// assets are read from `assets` when given. Update it by hand
+/// ([`finish_plugins`], then `app.update()`), reading frames from a
+/// [`CaptureImage`]'s sink. Works on a software Vulkan (lavapipe).
+pub fn headless_app(assets: Option<&std::path::Path>) -> App {
+    use bevy::render::RenderPlugin;
+    use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
+    use bevy::window::ExitCondition;
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let dir = std::env::temp_dir().join("travatar-xdg");
+        let _ = std::fs::create_dir_all(&dir);
+        // SAFETY: set before any thread of the app starts.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+    }
+    let mut app = App::new();
+    let mut asset = AssetPlugin::default();
+    if let Some(p) = assets {
+        asset.file_path = p.to_string_lossy().into_owned();
+    }
+    app.add_plugins(
+        DefaultPlugins
+            .build()
+            .disable::<PipelinedRenderingPlugin>()
+            .set(WindowPlugin {
+                primary_window: None,
+                exit_condition: ExitCondition::DontExit,
+                ..default()
+            })
+            .set(RenderPlugin {
+                synchronous_pipeline_compilation: true,
+                ..default()
+            })
+            .set(asset),
+    )
+    .add_plugins((crate::TravatarPlugin, HeadlessCapturePlugin));
+    app
+}
+
+/// Finishes the app's plugins, as `App::run` would, before updating it by
+/// hand.
+pub fn finish_plugins(app: &mut App) {
+    use bevy::app::PluginsState;
+    while app.plugins_state() == PluginsState::Adding {
+        bevy::tasks::tick_global_task_pools_on_main_thread();
+    }
+    app.finish();
+    app.cleanup();
+}
+
+/// A `width x height` 8-bit sRGB render target that can be read back
+/// ([`CaptureImage`]).
+pub fn capture_target(images: &mut Assets<Image>, width: u32, height: u32) -> Handle<Image> {
+    use bevy::render::render_resource::TextureUsages;
+    let mut img = Image::new_target_texture(width, height, TextureFormat::Rgba8UnormSrgb, None);
+    img.texture_descriptor.usage |= TextureUsages::COPY_SRC;
+    images.add(img)
 }

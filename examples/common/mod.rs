@@ -1,0 +1,164 @@
+//! What the examples share: the command line (`[PACKAGE] [--headless]
+//! [--frames N] [--out DIR] [--size WxH]`), the package path split into an
+//! asset folder and a file, and the headless frame loop (each frame waits
+//! for the decode of its own inputs, never for a fixed frame count).
+
+use bevy::prelude::*;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use travatar::headless::{CaptureSink, finish_plugins};
+use travatar::{Avatar, AvatarModel, DecodeState};
+
+/// Where `cargo xtask demo` exports its avatar.
+pub const DEFAULT_PACKAGE: &str = "assets/demo/avatar.travatar";
+
+/// Command-line options.
+pub struct Args {
+    /// The package.
+    pub package: PathBuf,
+    /// No window: render frames into PNGs.
+    pub headless: bool,
+    /// Frames to write.
+    pub frames: u32,
+    /// Where to write them.
+    pub out: PathBuf,
+    /// Their size.
+    pub size: (u32, u32),
+}
+
+impl Args {
+    /// Parses the command line; `name` is the example's name.
+    pub fn parse(name: &str) -> Result<Args, String> {
+        let mut a = Args {
+            package: PathBuf::from(DEFAULT_PACKAGE),
+            headless: false,
+            frames: 6,
+            out: PathBuf::from(format!("target/{name}")),
+            size: (320, 320),
+        };
+        let mut it = std::env::args().skip(1);
+        while let Some(arg) = it.next() {
+            let mut value = |flag: &str| it.next().ok_or(format!("{flag} needs a value"));
+            match arg.as_str() {
+                "--headless" => a.headless = true,
+                "--frames" => {
+                    a.frames = value("--frames")?
+                        .parse()
+                        .map_err(|e| format!("--frames: {e}"))?
+                }
+                "--out" => a.out = PathBuf::from(value("--out")?),
+                "--size" => {
+                    let v = value("--size")?;
+                    let (w, h) = v
+                        .split_once('x')
+                        .ok_or(format!("--size {v}: expected WxH, e.g. 320x320"))?;
+                    a.size = (
+                        w.parse().map_err(|e| format!("--size {v}: {e}"))?,
+                        h.parse().map_err(|e| format!("--size {v}: {e}"))?,
+                    );
+                }
+                "-h" | "--help" => {
+                    return Err(format!(
+                        "usage: {name} [PACKAGE] [--headless] [--frames N] [--out DIR] \
+                         [--size WxH]"
+                    ));
+                }
+                s if s.starts_with("--") => {
+                    return Err(format!("unknown option {s} (see --help)"));
+                }
+                s => a.package = PathBuf::from(s),
+            }
+        }
+        Ok(a)
+    }
+
+    /// The package's folder (the asset folder) and file name, or a message
+    /// saying how to get a package.
+    pub fn asset_location(&self) -> Result<(PathBuf, String), String> {
+        if !self.package.is_file() {
+            return Err(format!(
+                "no avatar package at {}: export one with `travatar-train export --run RUN \
+                 --out {DEFAULT_PACKAGE}` (or `cargo xtask demo`), or pass a package's path, \
+                 e.g. tests/data/tiny.travatar",
+                self.package.display()
+            ));
+        }
+        let package = std::fs::canonicalize(&self.package).unwrap_or(self.package.clone());
+        match (package.parent(), package.file_name()) {
+            (Some(d), Some(f)) => Ok((d.to_path_buf(), f.to_string_lossy().into_owned())),
+            _ => Err(format!("{}: not a file path", package.display())),
+        }
+    }
+}
+
+/// The repository root (where `assets/` is).
+pub fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Renders `args.frames` frames of `app` (which must show one [`Avatar`])
+/// into `DIR/<name>_0000.png`, ...: `setup(world, k)` sets frame `k` up,
+/// then the app is updated until the avatar's decode of those inputs is
+/// applied and the frame is captured. Without ONNX Runtime the frames show
+/// the scene alone (said once); a package that fails to load is an error.
+pub fn run_headless(
+    mut app: App,
+    args: &Args,
+    sink: CaptureSink,
+    name: &str,
+    mut setup: impl FnMut(&mut World, u32) -> String,
+) -> Result<(), String> {
+    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    finish_plugins(&mut app);
+    let mut warned = false;
+    for k in 0..args.frames {
+        let what = setup(app.world_mut(), k);
+        let t0 = Instant::now();
+        let frame = loop {
+            app.update();
+            let captured = sink.take();
+            let world = app.world_mut();
+            let (model, done) = {
+                let (avatar, state) = world
+                    .query::<(&Avatar, Option<&DecodeState>)>()
+                    .single(world)
+                    .map_err(|e| format!("expected one avatar: {e}"))?;
+                (
+                    avatar.model.clone(),
+                    state.is_some_and(DecodeState::is_current),
+                )
+            };
+            if let Some(bevy::asset::LoadState::Failed(e)) =
+                world.resource::<AssetServer>().get_load_state(&model)
+            {
+                return Err(format!("the package did not load: {e}"));
+            }
+            let no_decoder = world
+                .resource::<Assets<AvatarModel>>()
+                .get(&model)
+                .and_then(|m| m.decoder.as_ref().err().cloned());
+            if let Some(why) = &no_decoder
+                && !warned
+            {
+                eprintln!("cannot decode the avatar ({why}): the frames show the scene only");
+                warned = true;
+            }
+            if let Some(f) = captured
+                && (done || no_decoder.is_some())
+            {
+                break f;
+            }
+            if t0.elapsed() > Duration::from_secs(120) {
+                return Err(format!("frame {k}: no decoded frame after 120 s"));
+            }
+        };
+        let path = args.out.join(format!("{name}_{k:04}.png"));
+        frame.save_png(&path).map_err(|e| e.to_string())?;
+        println!(
+            "{} ({what}; {} avatar draws)",
+            path.display(),
+            frame.avatar_draws
+        );
+    }
+    Ok(())
+}

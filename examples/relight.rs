@@ -1,0 +1,258 @@
+//! An avatar package under the shipped HDR maps (`assets/env/`), each shown
+//! as the camera's skybox and lighting the avatar through it
+//! (`LightSource::CameraEnvironment`, automatic exposure).
+//!
+//! ```text
+//! cargo run --example relight --features window -- [PACKAGE]
+//! cargo run --example relight -- [PACKAGE] --headless [--frames N] [--out DIR] [--size WxH]
+//! ```
+//!
+//! `PACKAGE` defaults to `assets/demo/avatar.travatar` (what `cargo xtask
+//! demo` exports). In a window: `1` `2` `3` or `Space` switch maps, the
+//! arrow keys orbit, `W`/`S` zoom, `E`/`Q` change the exposure by half a
+//! stop, `A` toggles automatic exposure, `R` turns the map by 15 degrees.
+//! Headless (no window, works on lavapipe): renders `N` frames (default 6)
+//! orbiting the avatar, going through the three maps, into
+//! `DIR/relight_0000.png`, ... (default `target/relight`).
+
+mod common;
+
+use bevy::camera::RenderTarget;
+use bevy::light::Skybox;
+use bevy::prelude::*;
+use common::{Args, root, run_headless};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use travatar::core::envmap::EnvMap;
+use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
+use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
+use travatar::lighting::{LightingCache, light_vector};
+use travatar::{Avatar, AvatarCamera, AvatarLighting, AvatarModel, LightSource};
+
+const MAPS: [&str; 3] = ["studio", "sunset", "forest"];
+const CUBE_SIZE: usize = 128;
+
+/// The maps, as skybox cubemaps, and which one is shown.
+#[derive(Resource)]
+struct Environments {
+    files: Vec<PathBuf>,
+    cubes: Vec<Handle<Image>>,
+    /// Automatic-exposure gain of each map for the loaded package.
+    gains: Vec<Option<f32>>,
+    current: usize,
+}
+
+/// The orbit camera's state: it looks at `target` from `distance` metres.
+#[derive(Component, Clone, Copy, Debug)]
+struct Orbit {
+    yaw: f32,
+    pitch: f32,
+    distance: f32,
+    target: Vec3,
+}
+
+impl Orbit {
+    fn transform(&self) -> Transform {
+        let rot = Quat::from_euler(EulerRot::YXZ, self.yaw, self.pitch, 0.0);
+        Transform::from_translation(self.target + rot * Vec3::new(0.0, 0.0, self.distance))
+            .looking_at(self.target, Vec3::Y)
+    }
+}
+
+fn load_environments(images: &mut Assets<Image>) -> Result<Environments, String> {
+    let mut files = Vec::new();
+    let mut cubes = Vec::new();
+    for name in MAPS {
+        let path = root().join(format!("assets/env/{name}.exr"));
+        let (map, _) = EnvMap::load(&path).map_err(|e| e.to_string())?;
+        cubes.push(images.add(equirect_to_cube(&map, CUBE_SIZE)));
+        files.push(path);
+    }
+    Ok(Environments {
+        gains: vec![None; files.len()],
+        files,
+        cubes,
+        current: 0,
+    })
+}
+
+/// The skybox shows the current map with the avatar's exposure, in the
+/// radiance units the marcher writes (so sky and avatar agree).
+fn sync_skybox(
+    mut envs: ResMut<Environments>,
+    models: Res<Assets<AvatarModel>>,
+    mut cache: Local<LightingCache>,
+    avatars: Query<(&Avatar, &AvatarLighting)>,
+    mut cameras: Query<(&mut Skybox, &bevy::camera::Exposure, &Orbit, &mut Transform)>,
+) {
+    let Ok((avatar, lighting)) = avatars.single() else {
+        return;
+    };
+    let k = envs.current;
+    if envs.gains[k].is_none()
+        && let Some(model) = models.get(&avatar.model)
+    {
+        let raw = AvatarLighting {
+            auto_exposure: false,
+            exposure_ev: 0.0,
+            ..AvatarLighting::new(LightSource::EquirectFile(envs.files[k].clone()))
+        };
+        envs.gains[k] = light_vector(&raw, model, None, &mut cache)
+            .ok()
+            .map(|l| auto_exposure_gain(&l, model.manifest.light_scale.mean_sum));
+    }
+    let auto = if lighting.auto_exposure {
+        envs.gains[k].unwrap_or(1.0)
+    } else {
+        1.0
+    };
+    for (mut sky, exposure, orbit, mut transform) in &mut cameras {
+        let image = Some(envs.cubes[k].clone());
+        if sky.image != image {
+            sky.image = image;
+        }
+        sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
+        sky.rotation = Quat::from_rotation_y(-lighting.rotation_deg.to_radians());
+        *transform = orbit.transform();
+    }
+}
+
+#[cfg(feature = "window")]
+fn keys(
+    input: Res<ButtonInput<KeyCode>>,
+    time: Res<Time>,
+    mut envs: ResMut<Environments>,
+    mut lightings: Query<&mut AvatarLighting>,
+    mut orbits: Query<&mut Orbit>,
+) {
+    let n = envs.files.len();
+    for (key, k) in [
+        (KeyCode::Digit1, 0),
+        (KeyCode::Digit2, 1),
+        (KeyCode::Digit3, 2),
+    ] {
+        if input.just_pressed(key) && k < n {
+            envs.current = k;
+        }
+    }
+    if input.just_pressed(KeyCode::Space) {
+        envs.current = (envs.current + 1) % n;
+    }
+    for mut l in &mut lightings {
+        if input.just_pressed(KeyCode::KeyE) {
+            l.exposure_ev += 0.5;
+        }
+        if input.just_pressed(KeyCode::KeyQ) {
+            l.exposure_ev -= 0.5;
+        }
+        if input.just_pressed(KeyCode::KeyA) {
+            l.auto_exposure = !l.auto_exposure;
+        }
+        if input.just_pressed(KeyCode::KeyR) {
+            l.rotation_deg = (l.rotation_deg + 15.0) % 360.0;
+        }
+    }
+    let dt = time.delta_secs();
+    for mut o in &mut orbits {
+        let axis = |a: KeyCode, b: KeyCode| {
+            input.pressed(a) as i32 as f32 - input.pressed(b) as i32 as f32
+        };
+        o.yaw += 1.5 * dt * axis(KeyCode::ArrowLeft, KeyCode::ArrowRight);
+        o.pitch =
+            (o.pitch + 1.0 * dt * axis(KeyCode::ArrowDown, KeyCode::ArrowUp)).clamp(-1.4, 1.4);
+        o.distance = (o.distance * (1.0 - dt * axis(KeyCode::KeyW, KeyCode::KeyS))).clamp(0.2, 5.0);
+    }
+}
+
+fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>, CaptureSink)>) {
+    let world = app.world_mut();
+    let model: Handle<AvatarModel> = world
+        .resource::<AssetServer>()
+        .load(package_file.to_string());
+    world.spawn((
+        Avatar::new(model),
+        AvatarLighting::new(LightSource::CameraEnvironment),
+    ));
+    let orbit = Orbit {
+        yaw: 0.0,
+        pitch: 0.0,
+        distance: 1.0,
+        target: Vec3::ZERO,
+    };
+    let mut camera = world.spawn((
+        Camera3d::default(),
+        bevy::camera::Exposure::default(),
+        // TonyMcMapFace (the default) needs the `tonemapping_luts` feature.
+        bevy::core_pipeline::tonemapping::Tonemapping::AcesFitted,
+        Skybox::default(),
+        AvatarCamera,
+        orbit,
+        orbit.transform(),
+    ));
+    if let Some((image, sink)) = target {
+        camera.insert((
+            RenderTarget::Image(image.clone().into()),
+            CaptureImage { image, sink },
+        ));
+    }
+}
+
+fn main() -> ExitCode {
+    let result = Args::parse("relight").and_then(|args| {
+        let (dir, file) = args.asset_location()?;
+        if !args.headless {
+            return run_window(&dir, &file);
+        }
+        let mut app = headless_app(Some(&dir));
+        let (w, h) = args.size;
+        let mut images = app.world_mut().resource_mut::<Assets<Image>>();
+        let image = capture_target(&mut images, w, h);
+        let envs = load_environments(&mut images)?;
+        app.insert_resource(envs).add_systems(Update, sync_skybox);
+        let sink = CaptureSink::default();
+        spawn_scene(&mut app, &file, Some((image, sink.clone())));
+        let frames = args.frames.max(1);
+        run_headless(app, &args, sink, "relight", |world, k| {
+            let n = MAPS.len() as u32;
+            let map = (k * n / frames).min(n - 1) as usize;
+            world.resource_mut::<Environments>().current = map;
+            let yaw = 0.6 * (k as f32 / frames as f32 * std::f32::consts::TAU).sin();
+            for mut o in world.query::<&mut Orbit>().iter_mut(world) {
+                o.yaw = yaw;
+            }
+            format!("{}, yaw {:.0} degrees", MAPS[map], yaw.to_degrees())
+        })
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("relight: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(feature = "window")]
+fn run_window(dir: &Path, file: &str) -> Result<(), String> {
+    let mut app = App::new();
+    app.add_plugins(DefaultPlugins.set(AssetPlugin {
+        file_path: dir.to_string_lossy().into_owned(),
+        ..default()
+    }))
+    .add_plugins(travatar::TravatarPlugin);
+    let envs = load_environments(&mut app.world_mut().resource_mut::<Assets<Image>>())?;
+    app.insert_resource(envs)
+        .add_systems(Update, (keys, sync_skybox).chain());
+    spawn_scene(&mut app, file, None);
+    app.run();
+    Ok(())
+}
+
+#[cfg(not(feature = "window"))]
+fn run_window(_dir: &Path, _file: &str) -> Result<(), String> {
+    Err(
+        "this build has no window: run with `--headless`, or build with `--features window` \
+         (winit, X11)"
+            .into(),
+    )
+}
