@@ -20,7 +20,7 @@ mod common;
 use bevy::camera::RenderTarget;
 use bevy::light::Skybox;
 use bevy::prelude::*;
-use common::{Args, root, run_headless};
+use common::{Args, Orbit, run_headless};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use travatar::core::envmap::EnvMap;
@@ -42,21 +42,9 @@ struct Environments {
     current: usize,
 }
 
-/// The orbit camera's state: it looks at `target` from `distance` metres.
-#[derive(Component, Clone, Copy, Debug)]
-struct Orbit {
-    yaw: f32,
-    pitch: f32,
-    distance: f32,
-    target: Vec3,
-}
-
-impl Orbit {
-    fn transform(&self) -> Transform {
-        let rot = Quat::from_euler(EulerRot::YXZ, self.yaw, self.pitch, 0.0);
-        Transform::from_translation(self.target + rot * Vec3::new(0.0, 0.0, self.distance))
-            .looking_at(self.target, Vec3::Y)
-    }
+/// The repository root (where `assets/env/` is).
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn load_environments(images: &mut Assets<Image>) -> Result<Environments, String> {
@@ -120,10 +108,8 @@ fn sync_skybox(
 #[cfg(feature = "window")]
 fn keys(
     input: Res<ButtonInput<KeyCode>>,
-    time: Res<Time>,
     mut envs: ResMut<Environments>,
     mut lightings: Query<&mut AvatarLighting>,
-    mut orbits: Query<&mut Orbit>,
 ) {
     let n = envs.files.len();
     for (key, k) in [
@@ -151,16 +137,6 @@ fn keys(
         if input.just_pressed(KeyCode::KeyR) {
             l.rotation_deg = (l.rotation_deg + 15.0) % 360.0;
         }
-    }
-    let dt = time.delta_secs();
-    for mut o in &mut orbits {
-        let axis = |a: KeyCode, b: KeyCode| {
-            input.pressed(a) as i32 as f32 - input.pressed(b) as i32 as f32
-        };
-        o.yaw += 1.5 * dt * axis(KeyCode::ArrowLeft, KeyCode::ArrowRight);
-        o.pitch =
-            (o.pitch + 1.0 * dt * axis(KeyCode::ArrowDown, KeyCode::ArrowUp)).clamp(-1.4, 1.4);
-        o.distance = (o.distance * (1.0 - dt * axis(KeyCode::KeyW, KeyCode::KeyS))).clamp(0.2, 5.0);
     }
 }
 
@@ -242,7 +218,7 @@ fn run_window(dir: &Path, file: &str) -> Result<(), String> {
     .add_plugins(travatar::TravatarPlugin);
     let envs = load_environments(&mut app.world_mut().resource_mut::<Assets<Image>>())?;
     app.insert_resource(envs)
-        .add_systems(Update, (keys, sync_skybox).chain());
+        .add_systems(Update, (keys, common::orbit_keys, sync_skybox).chain());
     spawn_scene(&mut app, file, None);
     app.run();
     Ok(())

@@ -4,7 +4,7 @@
 //! for the decode of its own inputs, never for a fixed frame count).
 
 use bevy::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use travatar::headless::{CaptureSink, finish_plugins};
 use travatar::{Avatar, AvatarModel, DecodeState};
@@ -91,11 +91,6 @@ impl Args {
     }
 }
 
-/// The repository root (where `assets/` is).
-pub fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 /// Renders `args.frames` frames of `app` (which must show one [`Avatar`])
 /// into `DIR/<name>_0000.png`, ...: `setup(world, k)` sets frame `k` up,
 /// then the app is updated until the avatar's decode of those inputs is
@@ -161,4 +156,43 @@ pub fn run_headless(
         );
     }
     Ok(())
+}
+
+/// The orbit camera's state: it looks at `target` from `distance` metres.
+#[derive(Component, Clone, Copy, Debug)]
+pub struct Orbit {
+    /// Turn about +y, radians.
+    pub yaw: f32,
+    /// Elevation, radians.
+    pub pitch: f32,
+    /// Metres from the target.
+    pub distance: f32,
+    /// The point looked at.
+    pub target: Vec3,
+}
+
+impl Orbit {
+    /// The camera transform.
+    pub fn transform(&self) -> Transform {
+        let rot = Quat::from_euler(EulerRot::YXZ, self.yaw, self.pitch, 0.0);
+        Transform::from_translation(self.target + rot * Vec3::new(0.0, 0.0, self.distance))
+            .looking_at(self.target, Vec3::Y)
+    }
+}
+
+/// Arrow keys orbit, `W`/`S` zoom.
+#[cfg(feature = "window")]
+pub fn orbit_keys(
+    input: Res<ButtonInput<KeyCode>>,
+    time: Res<Time>,
+    mut orbits: Query<&mut Orbit>,
+) {
+    let dt = time.delta_secs();
+    let axis =
+        |a: KeyCode, b: KeyCode| input.pressed(a) as i32 as f32 - input.pressed(b) as i32 as f32;
+    for mut o in &mut orbits {
+        o.yaw += 1.5 * dt * axis(KeyCode::ArrowLeft, KeyCode::ArrowRight);
+        o.pitch = (o.pitch + dt * axis(KeyCode::ArrowDown, KeyCode::ArrowUp)).clamp(-1.4, 1.4);
+        o.distance = (o.distance * (1.0 - dt * axis(KeyCode::KeyW, KeyCode::KeyS))).clamp(0.2, 5.0);
+    }
 }
