@@ -12,7 +12,7 @@
 //! optimises) and spares a release build of Bevy. Needs `ORT_DYLIB_PATH`.
 
 use bevy::math::{Mat3, Vec3};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use travatar::core::package::Package;
@@ -64,7 +64,7 @@ fn stats(mut t: Vec<Duration>) -> (f64, f64, f64) {
     (mean, p(0.5), p(0.95))
 }
 
-fn bench(path: &PathBuf, o: &Options) -> Result<Vec<String>, String> {
+fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
     let package = Package::read(path).map_err(|e| e.to_string())?;
     let m = &package.manifest;
     let c = &m.config;

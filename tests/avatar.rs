@@ -195,6 +195,7 @@ fn loader_refuses_broken_and_mismatched_packages() {
     } else {
         assert!(matches!(states[4], LoadState::Loaded));
     }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -258,4 +259,5 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
     for _ in 0..5 {
         app.update();
     }
+    let _ = std::fs::remove_dir_all(&dir);
 }

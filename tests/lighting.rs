@@ -36,12 +36,11 @@ fn total(l: &LightVector) -> f64 {
 }
 
 fn assert_uniform(l: &LightVector, rgb: [f32; 3], tol: f32, what: &str) {
-    for c in 0..3 {
+    for (c, want) in rgb.iter().enumerate() {
         for (k, v) in l.channel(c).iter().enumerate() {
             assert!(
-                (v - rgb[c]).abs() <= tol * rgb[c],
-                "{what}: light {k} channel {c} = {v}, expected {}",
-                rgb[c]
+                (v - want).abs() <= tol * want,
+                "{what}: light {k} channel {c} = {v}, expected {want}"
             );
         }
     }
@@ -106,8 +105,8 @@ fn a_cubemap_reads_back_as_its_map() {
             let d = pixel_direction(i, j, back.width, back.height);
             let want = [1.0 + d.x as f32, 1.0 + d.y as f32, 1.0 + 0.5 * d.z as f32];
             let p = 3 * (j * back.width + i);
-            for c in 0..3 {
-                worst = worst.max((back.rgb[p + c] - want[c]).abs());
+            for (c, w) in want.iter().enumerate() {
+                worst = worst.max((back.rgb[p + c] - w).abs());
             }
         }
     }

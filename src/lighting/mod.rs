@@ -232,6 +232,33 @@ fn source_image(
     }
 }
 
+/// The 3D cameras, as the lighting system reads them.
+type CameraQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        &'static Camera,
+        Has<AvatarCamera>,
+        Option<&'static Skybox>,
+        Option<&'static EnvironmentMapLight>,
+    ),
+    With<Camera3d>,
+>;
+
+/// The avatars, as the lighting system reads them.
+type AvatarQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        Entity,
+        &'static Avatar,
+        Ref<'static, AvatarLighting>,
+        Option<&'static LightingKey>,
+        Option<&'static ResolvedLight>,
+    ),
+>;
+
 /// Recomputes each avatar's [`ResolvedLight`] when its inputs change.
 #[allow(clippy::too_many_arguments)]
 pub fn update_lighting(
@@ -242,23 +269,8 @@ pub fn update_lighting(
     mut model_events: MessageReader<AssetEvent<AvatarModel>>,
     mut generations: Local<HashMap<UntypedAssetId, u64>>,
     mut cache: Local<LightingCache>,
-    cameras: Query<
-        (
-            Entity,
-            &Camera,
-            Has<AvatarCamera>,
-            Option<&Skybox>,
-            Option<&EnvironmentMapLight>,
-        ),
-        With<Camera3d>,
-    >,
-    avatars: Query<(
-        Entity,
-        &Avatar,
-        Ref<AvatarLighting>,
-        Option<&LightingKey>,
-        Option<&ResolvedLight>,
-    )>,
+    cameras: CameraQuery,
+    avatars: AvatarQuery,
 ) {
     for e in image_events.read() {
         if let AssetEvent::Added { id }
