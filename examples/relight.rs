@@ -40,6 +40,8 @@ struct Environments {
     /// Automatic-exposure gain of each map for the loaded package.
     gains: Vec<Option<f32>>,
     current: usize,
+    /// The maps' turn about +y, degrees.
+    rotation_deg: f32,
 }
 
 /// The repository root (where `assets/env/` is).
@@ -61,6 +63,7 @@ fn load_environments(images: &mut Assets<Image>) -> Result<Environments, String>
         files,
         cubes,
         current: 0,
+        rotation_deg: 0.0,
     })
 }
 
@@ -100,7 +103,8 @@ fn sync_skybox(
             sky.image = image;
         }
         sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
-        sky.rotation = Quat::from_rotation_y(-lighting.rotation_deg.to_radians());
+        // The avatar's lighting follows the skybox's turn.
+        sky.rotation = Quat::from_rotation_y(envs.rotation_deg.to_radians());
         *transform = orbit.transform();
     }
 }
@@ -124,6 +128,9 @@ fn keys(
     if input.just_pressed(KeyCode::Space) {
         envs.current = (envs.current + 1) % n;
     }
+    if input.just_pressed(KeyCode::KeyR) {
+        envs.rotation_deg = (envs.rotation_deg + 15.0) % 360.0;
+    }
     for mut l in &mut lightings {
         if input.just_pressed(KeyCode::KeyE) {
             l.exposure_ev += 0.5;
@@ -133,9 +140,6 @@ fn keys(
         }
         if input.just_pressed(KeyCode::KeyA) {
             l.auto_exposure = !l.auto_exposure;
-        }
-        if input.just_pressed(KeyCode::KeyR) {
-            l.rotation_deg = (l.rotation_deg + 15.0) % 360.0;
         }
     }
 }

@@ -12,7 +12,7 @@ use travatar::core::envmap::direction::pixel_direction;
 use travatar::core::envmap::{EnvMap, LightVector};
 use travatar::core::package::Package;
 use travatar::lighting::convert::*;
-use travatar::lighting::{LightingCache, light_vector};
+use travatar::lighting::{LightingCache, SourceImage, light_vector};
 use travatar::runtime::LightInput;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarDrivePlugin, AvatarLighting, AvatarLightingPlugin,
@@ -131,7 +131,11 @@ fn constant_sources_give_uniform_vectors() {
     let l = light_vector(
         &plain(LightSource::Equirect(Handle::default())),
         &model,
-        Some((&img, "lat-long image")),
+        Some(SourceImage {
+            image: &img,
+            what: "lat-long image",
+            rotation_deg: 0.0,
+        }),
         &mut cache,
     )
     .unwrap();
@@ -139,7 +143,17 @@ fn constant_sources_give_uniform_vectors() {
     let cube = equirect_to_cube(&map, 16);
     let mut rotated = plain(LightSource::CameraEnvironment);
     rotated.rotation_deg = 37.0;
-    let l = light_vector(&rotated, &model, Some((&cube, "cubemap")), &mut cache).unwrap();
+    let l = light_vector(
+        &rotated,
+        &model,
+        Some(SourceImage {
+            image: &cube,
+            what: "cubemap",
+            rotation_deg: 20.0,
+        }),
+        &mut cache,
+    )
+    .unwrap();
     assert_uniform(&l, rgb, 1e-3, "cubemap");
     // DPR SH of a constant radiance L: c0 = 2 sqrt(pi) L.
     let c0 = |v: f32| {
@@ -276,4 +290,55 @@ fn lighting_is_recomputed_only_when_its_inputs_change() {
     app.update();
     assert_ne!(changed(&app), first);
     assert!((grey(&app) / before - 2.0).abs() < 1e-5);
+}
+
+/// A skybox made from a map lights like the map, and its rotation turns
+/// the light as the lighting's own rotation does.
+#[test]
+fn a_skybox_lights_like_its_map_and_turns_with_it() {
+    let model = model();
+    let mut cache = LightingCache::default();
+    let path = root().join("assets/env/sunset.exr");
+    let (map, _) = EnvMap::load(&path).unwrap();
+    let cube = equirect_to_cube(&map, 96);
+    let plain = |source, rotation_deg| AvatarLighting {
+        auto_exposure: false,
+        rotation_deg,
+        ..AvatarLighting::new(source)
+    };
+    let diff = |a: &LightVector, b: &LightVector| {
+        let (mut d, mut s) = (0.0f64, 0.0f64);
+        for c in 0..3 {
+            for (x, y) in a.channel(c).iter().zip(b.channel(c)) {
+                d += (x - y).abs() as f64;
+                s += y.abs() as f64;
+            }
+        }
+        d / s
+    };
+    let from_file = light_vector(
+        &plain(LightSource::EquirectFile(path.clone()), 30.0),
+        &model,
+        None,
+        &mut cache,
+    )
+    .unwrap();
+    let sky = |rotation_deg| {
+        light_vector(
+            &plain(LightSource::CameraEnvironment, 0.0),
+            &model,
+            Some(SourceImage {
+                image: &cube,
+                what: "sunset cubemap",
+                rotation_deg,
+            }),
+            &mut LightingCache::default(),
+        )
+        .unwrap()
+    };
+    let turned = diff(&sky(30.0), &from_file);
+    let unturned = diff(&sky(0.0), &from_file);
+    eprintln!("relative L1 difference: turned {turned:.4}, not turned {unturned:.4}");
+    assert!(turned < 0.1, "{turned}");
+    assert!(unturned > 2.0 * turned, "{unturned} vs {turned}");
 }

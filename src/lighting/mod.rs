@@ -17,7 +17,8 @@
 //!
 //! The light vector is taken in the world frame with the avatar upright and
 //! facing +z, as in the capture: turning the environment is
-//! [`AvatarLighting::rotation_deg`]; an avatar's own rotation is not
+//! [`AvatarLighting::rotation_deg`] (plus, for the camera source, the yaw of
+//! the skybox's own `rotation`); an avatar's own rotation is not
 //! compensated.
 
 pub mod convert;
@@ -112,7 +113,7 @@ pub struct ResolvedLight(pub Result<LightInput, String>);
 pub struct LightingKey {
     model: AssetId<AvatarModel>,
     model_generation: u64,
-    image: Option<(UntypedAssetId, u64)>,
+    image: Option<(UntypedAssetId, u64, u32)>,
 }
 
 /// Caches of the lighting system: cell tables and files read.
@@ -122,18 +123,32 @@ pub struct LightingCache {
     files: HashMap<PathBuf, Result<Arc<EnvMap>, String>>,
 }
 
+/// The image a [`LightSource::Equirect`] or [`LightSource::CameraEnvironment`]
+/// source reads.
+#[derive(Clone, Copy, Debug)]
+pub struct SourceImage<'a> {
+    /// A lat-long map or a cubemap.
+    pub image: &'a Image,
+    /// Its name in messages.
+    pub what: &'a str,
+    /// How far it is turned about +y already, degrees (a skybox's
+    /// rotation), added to [`AvatarLighting::rotation_deg`].
+    pub rotation_deg: f32,
+}
+
 /// The light vector of `lighting` for `model`; `image` is the source image
 /// (the map, or the camera's cubemap) when the source needs one.
 pub fn light_vector(
     lighting: &AvatarLighting,
     model: &AvatarModel,
-    image: Option<(&Image, &str)>,
+    image: Option<SourceImage<'_>>,
     cache: &mut LightingCache,
 ) -> Result<LightVector, String> {
     let n = model.n_lights();
     let dirs = model.light_directions();
     let rotate = lighting.rotation_deg as f64;
-    let from_map = |map: &EnvMap, cache: &mut LightingCache| {
+    let image_rotate = rotate + image.map_or(0.0, |i| i.rotation_deg as f64);
+    let from_map = |map: &EnvMap, rotate: f64, cache: &mut LightingCache| {
         let table = cache
             .tables
             .get(&dirs, map.width, map.height, CellMode::Sphere, rotate)
@@ -190,16 +205,20 @@ pub fn light_vector(
                         .map_err(|e| e.to_string())
                 })
                 .clone()?;
-            from_map(&map, cache)?
+            from_map(&map, rotate, cache)?
         }
         LightSource::Equirect(_) | LightSource::CameraEnvironment => {
-            let (image, what) = image.ok_or_else(|| match lighting.source {
+            let source = image.ok_or_else(|| match lighting.source {
                 LightSource::CameraEnvironment => {
                     "the main camera has no Skybox or EnvironmentMapLight image".to_string()
                 }
                 _ => "the environment image is not loaded".to_string(),
             })?;
-            from_map(&image_to_envmap(image, what)?, cache)?
+            from_map(
+                &image_to_envmap(source.image, source.what)?,
+                image_rotate,
+                cache,
+            )?
         }
     };
     let mut gain = (lighting.exposure_ev as f64).exp2() as f32;
@@ -215,18 +234,26 @@ pub fn light_vector(
     Ok(scaled(&raw, gain))
 }
 
-/// The image a source reads, from the main camera for
+/// The turn about +y (degrees) of a cubemap rotation as Bevy applies it
+/// (`rotation` maps the map's directions to the world's): only its yaw
+/// counts.
+fn yaw_deg(rotation: Quat) -> f32 {
+    rotation.to_euler(EulerRot::YXZ).0.to_degrees()
+}
+
+/// The image a source reads and its turn about +y (degrees): the main
+/// camera's skybox, else its environment map light, for
 /// [`LightSource::CameraEnvironment`].
 fn source_image(
     source: &LightSource,
     camera: Option<(Option<&Skybox>, Option<&EnvironmentMapLight>)>,
-) -> Option<Handle<Image>> {
+) -> Option<(Handle<Image>, f32)> {
     match source {
-        LightSource::Equirect(h) => Some(h.clone()),
+        LightSource::Equirect(h) => Some((h.clone(), 0.0)),
         LightSource::CameraEnvironment => {
             let (sky, env) = camera?;
-            sky.and_then(|s| s.image.clone())
-                .or_else(|| env.map(|e| e.specular_map.clone()))
+            sky.and_then(|s| s.image.clone().map(|i| (i, yaw_deg(s.rotation))))
+                .or_else(|| env.map(|e| (e.specular_map.clone(), yaw_deg(e.rotation))))
         }
         _ => None,
     }
@@ -300,9 +327,13 @@ pub fn update_lighting(
                 .get(&avatar.model.id().untyped())
                 .copied()
                 .unwrap_or(0),
-            image: handle.as_ref().map(|h| {
+            image: handle.as_ref().map(|(h, yaw)| {
                 let id = h.id().untyped();
-                (id, generations.get(&id).copied().unwrap_or(0))
+                (
+                    id,
+                    generations.get(&id).copied().unwrap_or(0),
+                    yaw.to_bits(),
+                )
             }),
         };
         if current.is_some() && !lighting.is_changed() && key == Some(&new_key) {
@@ -312,12 +343,16 @@ pub fn update_lighting(
             LightSource::CameraEnvironment => "the main camera's environment cubemap".to_string(),
             _ => handle
                 .as_ref()
-                .and_then(|h| h.path().map(|p| p.to_string()))
+                .and_then(|(h, _)| h.path().map(|p| p.to_string()))
                 .unwrap_or_else(|| "the environment image".to_string()),
         };
         let image = match &handle {
-            Some(h) => match images.get(h) {
-                Some(i) => Some((i, what.as_str())),
+            Some((h, yaw)) => match images.get(h) {
+                Some(image) => Some(SourceImage {
+                    image,
+                    what: &what,
+                    rotation_deg: *yaw,
+                }),
                 // Still loading: its load event will bring us back.
                 None => continue,
             },
