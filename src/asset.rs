@@ -5,12 +5,13 @@
 //! [`Package::from_zip_bytes`], so every check of the core's reader applies
 //! (format and version, light count and directions, tensor shapes against
 //! the config, template counts, layout, expression bank). When ONNX Runtime
-//! is available it also opens the decoders ([`Decoder::new`]) and refuses a
-//! model whose tensors are not the manifest's. A refused package is an asset
+//! is available it also opens the decoders ([`Decoder::new`]) and the
+//! expression model ([`ExpressionModel::new`]) and refuses a model whose
+//! tensors are not the manifest's. A refused package is an asset
 //! load failure whose message names the file, the field or tensor, and what
 //! was expected and found; the app keeps running.
 
-use crate::runtime::{Decoder, RuntimeError};
+use crate::runtime::{Decoder, ExpressionModel, RuntimeError};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
 use bevy::prelude::*;
@@ -36,6 +37,9 @@ pub struct AvatarModel {
     /// The ONNX Runtime session over the decoders, or why there is none
     /// (ONNX Runtime unavailable): the decoding plugin reports it once.
     pub decoder: Result<Arc<Decoder>, String>,
+    /// The session over `expression.onnx` when the package has one (or why
+    /// there is none), for blendshape drives.
+    pub expression: Option<Result<Arc<ExpressionModel>, String>>,
 }
 
 impl AvatarModel {
@@ -50,6 +54,16 @@ impl AvatarModel {
             Err(RuntimeError::Unavailable(why)) => Err(why),
             Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
         };
+        let expression = match package
+            .expression
+            .as_deref()
+            .and_then(|b| ExpressionModel::new(b, &package.manifest, 1))
+        {
+            None => None,
+            Some(Ok(e)) => Some(Ok(Arc::new(e))),
+            Some(Err(RuntimeError::Unavailable(why))) => Some(Err(why)),
+            Some(Err(e @ RuntimeError::Model(_))) => return Err(e.to_string()),
+        };
         Ok(AvatarModel {
             layout: Arc::new(package.manifest.layout.clone()),
             manifest: package.manifest,
@@ -57,6 +71,7 @@ impl AvatarModel {
             decoders_onnx: package.decoders.into(),
             expression_onnx: package.expression.map(Into::into),
             decoder,
+            expression,
         })
     }
 

@@ -3,11 +3,12 @@
 //! [`AvatarDrive`] into the expression code the decoders take
 //! ([`ExpressionInput`]).
 //!
-//! Today the drive is an explicit code or an entry of the package's
-//! expression bank. [`AvatarDrive::Blendshapes`] is reserved for the
-//! expression MLP (`expression.onnx`, blendshape weights -> `z`): resolving
-//! it belongs here, in [`resolve_drive`], and nowhere else; until then such
-//! an avatar reports an error once and is not decoded.
+//! The drive is the neutral code, an explicit code, an entry of the
+//! package's expression bank, or blendshape weights run through the
+//! package's expression MLP (`expression.onnx`, blendshape weights -> `z`,
+//! a few microseconds: run in place). Live Link sources
+//! ([`travatar_core::drive`]) plug in by setting [`AvatarDrive::Blendshapes`]
+//! in the package's blendshape order.
 
 use crate::asset::AvatarModel;
 use crate::lighting::AvatarLighting;
@@ -32,9 +33,9 @@ pub enum AvatarDrive {
     ExpressionCode(Vec<f32>),
     /// An entry of the package's expression bank.
     Bank(BankEntry),
-    /// Blendshape weights (the package's `expression.blendshapes` order,
-    /// ARKit names for Live Link), to run through `expression.onnx`.
-    /// Reserved: not resolved yet.
+    /// Blendshape weights in the package's `expression.blendshapes` order
+    /// (ARKit names where the capture used them), run through
+    /// `expression.onnx`.
     Blendshapes(Vec<f32>),
 }
 
@@ -111,10 +112,11 @@ pub fn resolve(drive: &AvatarDrive, model: &AvatarModel) -> Result<Vec<f32>, Str
                     if bank.len() > 5 { ", ..." } else { "" }
                 )
             }),
-        AvatarDrive::Blendshapes(_) => Err(match model.manifest.expression {
-            Some(_) => "blendshape drive: running expression.onnx is not implemented yet".into(),
-            None => "blendshape drive: the package has no expression.onnx".into(),
-        }),
+        AvatarDrive::Blendshapes(w) => match &model.expression {
+            None => Err("blendshape drive: the package has no expression.onnx".into()),
+            Some(Err(why)) => Err(format!("blendshape drive: {why}")),
+            Some(Ok(e)) => e.run(w).map_err(|m| format!("blendshape drive: {m}")),
+        },
     }
 }
 

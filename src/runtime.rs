@@ -14,11 +14,12 @@ use ort::value::{Outlet, Tensor, TensorElementType, ValueType};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
+use travatar_core::package::interface::{INPUT_BLENDSHAPES, OUTPUT_Z};
 use travatar_core::package::interface::{
     INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB, OUTPUT_TRANSFORMS,
     OUTPUT_VERTICES, TRANSFORM_CHANNELS, check_tensors,
 };
-use travatar_core::package::{DimSpec, Manifest, TensorSpec};
+use travatar_core::package::{DimSpec, Manifest, OnnxFile, TensorSpec};
 
 /// The environment variable naming the ONNX Runtime library.
 pub const DYLIB_ENV: &str = "ORT_DYLIB_PATH";
@@ -188,39 +189,72 @@ fn reported(outlets: &[Outlet]) -> (Vec<TensorSpec>, Vec<String>) {
     (specs, not_float)
 }
 
+/// A session over `bytes`, the ONNX file `file` declares, with `threads`
+/// intra-op threads, refusing a model whose inputs or outputs are not the
+/// declared ones (naming the tensor and both shapes) or not float32.
+pub fn open_session(
+    bytes: &[u8],
+    file: &OnnxFile,
+    threads: usize,
+) -> Result<Session, RuntimeError> {
+    let env = environment().map_err(RuntimeError::Unavailable)?;
+    let name = &file.file;
+    let model = |e: String| RuntimeError::Model(format!("{name}: {e}"));
+    let session = Session::builder(env)
+        .map_err(|e| model(format!("session builder: {e}")))?
+        .with_intra_threads(threads.max(1))
+        .map_err(|e| model(format!("intra-op threads: {e}")))?
+        .commit_from_memory(bytes)
+        .map_err(|e| model(format!("ONNX Runtime refuses the model: {e}")))?;
+    let (inputs, mut bad) = reported(session.inputs());
+    let (outputs, bad_out) = reported(session.outputs());
+    bad.extend(bad_out);
+    if !bad.is_empty() {
+        return Err(model(bad.join("; ")));
+    }
+    let mut problems = Vec::new();
+    for (kind, declared, actual) in [
+        ("input", &file.inputs, &inputs),
+        ("output", &file.outputs, &outputs),
+    ] {
+        if let Err(e) = check_tensors(name, kind, declared, actual) {
+            problems.push(e);
+        }
+    }
+    if problems.is_empty() {
+        Ok(session)
+    } else {
+        Err(RuntimeError::Model(problems.join("; ")))
+    }
+}
+
+/// The first output of a run, checked to hold `len` floats.
+fn output<'a>(
+    out: &'a ort::session::SessionOutputs<'_>,
+    name: &str,
+    len: usize,
+) -> Result<&'a [f32], String> {
+    let (_, data) = out
+        .get(name)
+        .ok_or_else(|| format!("the model gave no output `{name}`"))?
+        .try_extract_tensor::<f32>()
+        .map_err(|e| format!("output `{name}`: {e}"))?;
+    if data.len() != len {
+        return Err(format!(
+            "output `{name}` has {} values, expected {len}",
+            data.len()
+        ));
+    }
+    Ok(data)
+}
+
 impl Decoder {
     /// A session over `bytes` (the decoders file of the package described
     /// by `manifest`), with `threads` intra-op threads, refusing a model
     /// whose inputs or outputs are not the manifest's (naming the tensor
     /// and both shapes).
     pub fn new(bytes: &[u8], manifest: &Manifest, threads: usize) -> Result<Decoder, RuntimeError> {
-        let env = environment().map_err(RuntimeError::Unavailable)?;
-        let file = &manifest.decoders.file;
-        let model = |e: String| RuntimeError::Model(format!("{file}: {e}"));
-        let session = Session::builder(env)
-            .map_err(|e| model(format!("session builder: {e}")))?
-            .with_intra_threads(threads.max(1))
-            .map_err(|e| model(format!("intra-op threads: {e}")))?
-            .commit_from_memory(bytes)
-            .map_err(|e| model(format!("ONNX Runtime refuses the model: {e}")))?;
-        let (inputs, mut bad) = reported(session.inputs());
-        let (outputs, bad_out) = reported(session.outputs());
-        bad.extend(bad_out);
-        if !bad.is_empty() {
-            return Err(model(bad.join("; ")));
-        }
-        let mut problems = Vec::new();
-        for (kind, declared, actual) in [
-            ("input", &manifest.decoders.inputs, &inputs),
-            ("output", &manifest.decoders.outputs, &outputs),
-        ] {
-            if let Err(e) = check_tensors(file, kind, declared, actual) {
-                problems.push(e);
-            }
-        }
-        if !problems.is_empty() {
-            return Err(RuntimeError::Model(problems.join("; ")));
-        }
+        let session = open_session(bytes, &manifest.decoders, threads)?;
         let c = &manifest.config;
         Ok(Decoder {
             session: Mutex::new(session),
@@ -274,21 +308,7 @@ impl Decoder {
         let out = session
             .run(feed)
             .map_err(|e| format!("ONNX Runtime failed to run the decoders: {e}"))?;
-        let get = |name: &str, per_item: usize| -> Result<&[f32], String> {
-            let (_, data) = out
-                .get(name)
-                .ok_or_else(|| format!("the decoders gave no output `{name}`"))?
-                .try_extract_tensor::<f32>()
-                .map_err(|e| format!("output `{name}`: {e}"))?;
-            if data.len() != b * per_item {
-                return Err(format!(
-                    "output `{name}` has {} values, expected {} ({b} x {per_item})",
-                    data.len(),
-                    b * per_item
-                ));
-            }
-            Ok(data)
-        };
+        let get = |name: &str, per_item: usize| output(&out, name, b * per_item);
         let nv = self.n_prim * self.voxels;
         let vertices = get(OUTPUT_VERTICES, self.n_mesh * 3)?[..self.n_mesh * 3].to_vec();
         let transforms = get(OUTPUT_TRANSFORMS, TRANSFORM_CHANNELS * self.n_prim)?
@@ -308,5 +328,57 @@ impl Decoder {
             opacity,
             rgb,
         })
+    }
+}
+
+/// One ONNX Runtime session over a package's `expression.onnx`
+/// (blendshape weights -> expression code).
+#[derive(Debug)]
+pub struct ExpressionModel {
+    session: Mutex<Session>,
+    n_blendshapes: usize,
+    z_dim: usize,
+}
+
+impl ExpressionModel {
+    /// A session over `bytes`, the expression model `manifest` declares
+    /// (`None` when it declares none), checked like [`Decoder::new`].
+    pub fn new(
+        bytes: &[u8],
+        manifest: &Manifest,
+        threads: usize,
+    ) -> Option<Result<ExpressionModel, RuntimeError>> {
+        let e = manifest.expression.as_ref()?;
+        Some(
+            open_session(bytes, &e.onnx, threads).map(|session| ExpressionModel {
+                session: Mutex::new(session),
+                n_blendshapes: e.blendshapes.len(),
+                z_dim: manifest.config.z_dim,
+            }),
+        )
+    }
+
+    /// The expression code of `weights` (one per blendshape, the manifest's
+    /// order).
+    pub fn run(&self, weights: &[f32]) -> Result<Vec<f32>, String> {
+        if weights.len() != self.n_blendshapes {
+            return Err(format!(
+                "{} blendshape weights, the expression model takes {}",
+                weights.len(),
+                self.n_blendshapes
+            ));
+        }
+        let input = Tensor::from_array(([1, self.n_blendshapes], weights.to_vec()))
+            .map_err(|e| format!("input tensor: {e}"))?;
+        let feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
+            vec![(INPUT_BLENDSHAPES.into(), input.into())];
+        let mut session = self
+            .session
+            .lock()
+            .map_err(|_| "the expression session was poisoned by an earlier panic".to_string())?;
+        let out = session
+            .run(feed)
+            .map_err(|e| format!("ONNX Runtime failed to run the expression model: {e}"))?;
+        Ok(output(&out, OUTPUT_Z, self.z_dim)?.to_vec())
     }
 }
