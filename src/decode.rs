@@ -50,6 +50,8 @@ pub struct DecodeSystems;
 #[derive(Clone, Debug, PartialEq)]
 struct Request {
     model: AssetId<AvatarModel>,
+    /// The session's address: a reloaded package has a new one.
+    session: usize,
     input: DecodeInput,
     head_rotation: Mat3,
     head_translation_m: Vec3,
@@ -202,6 +204,7 @@ pub fn decode_avatars(
             .unwrap_or(Vec3::Z);
         let request = Request {
             model: avatar.model.id(),
+            session: Arc::as_ptr(&decoder) as usize,
             input: DecodeInput {
                 z: z.clone(),
                 light: light.clone(),
