@@ -12,7 +12,7 @@ use travatar::core::envmap::direction::pixel_direction;
 use travatar::core::envmap::{EnvMap, LightVector};
 use travatar::core::package::Package;
 use travatar::lighting::convert::*;
-use travatar::lighting::{LightingCache, SourceImage, light_vector};
+use travatar::lighting::{LightingCache, SourceMap, light_vector};
 use travatar::runtime::LightInput;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarDrivePlugin, AvatarLighting, AvatarLightingPlugin,
@@ -131,9 +131,8 @@ fn constant_sources_give_uniform_vectors() {
     let l = light_vector(
         &plain(LightSource::Equirect(Handle::default())),
         &model,
-        Some(SourceImage {
-            image: &img,
-            what: "lat-long image",
+        Some(SourceMap {
+            map: &image_to_envmap(&img, "lat-long image").unwrap(),
             rotation_deg: 0.0,
         }),
         &mut cache,
@@ -146,9 +145,8 @@ fn constant_sources_give_uniform_vectors() {
     let l = light_vector(
         &rotated,
         &model,
-        Some(SourceImage {
-            image: &cube,
-            what: "cubemap",
+        Some(SourceMap {
+            map: &image_to_envmap(&cube, "cubemap").unwrap(),
             rotation_deg: 20.0,
         }),
         &mut cache,
@@ -327,9 +325,8 @@ fn a_skybox_lights_like_its_map_and_turns_with_it() {
         light_vector(
             &plain(LightSource::CameraEnvironment, 0.0),
             &model,
-            Some(SourceImage {
-                image: &cube,
-                what: "sunset cubemap",
+            Some(SourceMap {
+                map: &image_to_envmap(&cube, "sunset cubemap").unwrap(),
                 rotation_deg,
             }),
             &mut LightingCache::default(),
@@ -341,4 +338,72 @@ fn a_skybox_lights_like_its_map_and_turns_with_it() {
     eprintln!("relative L1 difference: turned {turned:.4}, not turned {unturned:.4}");
     assert!(turned < 0.1, "{turned}");
     assert!(unturned > 2.0 * turned, "{unturned} vs {turned}");
+}
+
+/// A turned avatar gets the environment turned the other way: the light
+/// stays where the world has it.
+#[test]
+fn a_turned_avatar_sees_the_map_turned_back() {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: root().join("tests/data").to_string_lossy().into_owned(),
+            ..default()
+        },
+        TransformPlugin,
+        AvatarAssetPlugin::default(),
+        AvatarDrivePlugin,
+        AvatarLightingPlugin,
+    ))
+    .init_asset::<Image>();
+    let path = root().join("assets/env/forest.exr");
+    let handle: Handle<AvatarModel> = app.world().resource::<AssetServer>().load("tiny.travatar");
+    let spawn = |app: &mut App, yaw: f32, head: f32| {
+        let mut avatar = Avatar::new(handle.clone());
+        avatar.head_pose.rotation = Quat::from_rotation_y(head.to_radians());
+        app.world_mut()
+            .spawn((
+                avatar,
+                AvatarLighting::new(LightSource::EquirectFile(path.clone())),
+                Transform::from_rotation(Quat::from_rotation_y(yaw.to_radians())),
+            ))
+            .id()
+    };
+    let turned = spawn(&mut app, 50.0, 10.0);
+    let straight = spawn(&mut app, 0.0, 0.0);
+    let t0 = Instant::now();
+    while app.world().get::<ResolvedLight>(turned).is_none() {
+        app.update();
+        assert!(t0.elapsed() < Duration::from_secs(60), "no light vector");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let light = |app: &App, e: Entity| match &app.world().get::<ResolvedLight>(e).unwrap().0 {
+        Ok(LightInput::Rgb(l)) => l.clone(),
+        other => panic!("{other:?}"),
+    };
+    let (want_turned, want_straight) = {
+        let h = &app.world().get::<Avatar>(turned).unwrap().model;
+        let m = app
+            .world()
+            .resource::<Assets<AvatarModel>>()
+            .get(h)
+            .unwrap();
+        let mut cache = LightingCache::default();
+        let mut at = |rotation_deg| {
+            let l = AvatarLighting {
+                rotation_deg,
+                ..AvatarLighting::new(LightSource::EquirectFile(path.clone()))
+            };
+            light_vector(&l, m, None, &mut cache).unwrap().r
+        };
+        (at(-60.0), at(0.0))
+    };
+    assert_eq!(
+        light(&app, turned)[0],
+        want_turned,
+        "60 degrees of yaw, turned back"
+    );
+    assert_eq!(light(&app, straight)[0], want_straight);
+    assert_ne!(want_turned, want_straight);
 }

@@ -15,11 +15,11 @@
 //! component, the model (loaded or reloaded), or the source image (loaded or
 //! modified; for the camera source, the camera's cubemap handle).
 //!
-//! The light vector is taken in the world frame with the avatar upright and
-//! facing +z, as in the capture: turning the environment is
+//! The capture lit the head facing +z: map and SH sources are turned by
 //! [`AvatarLighting::rotation_deg`] (plus, for the camera source, the yaw of
-//! the skybox's own `rotation`); an avatar's own rotation is not
-//! compensated.
+//! the skybox's own `rotation`) and against the head's yaw (entity and head
+//! pose, whole degrees), so the light stays where the world has it as the
+//! avatar turns. Pitch and roll of the head are not compensated.
 
 pub mod convert;
 
@@ -31,6 +31,7 @@ use bevy::asset::UntypedAssetId;
 use bevy::light::{EnvironmentMapLight, Skybox};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
+use bevy::transform::TransformSystems;
 use convert::{auto_exposure_gain, image_to_envmap, scaled};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -114,6 +115,7 @@ pub struct LightingKey {
     model: AssetId<AvatarModel>,
     model_generation: u64,
     image: Option<(UntypedAssetId, u64, u32)>,
+    head_yaw: i32,
 }
 
 /// Caches of the lighting system: cell tables and files read.
@@ -121,27 +123,49 @@ pub struct LightingKey {
 pub struct LightingCache {
     tables: TableCache,
     files: HashMap<PathBuf, Result<Arc<EnvMap>, String>>,
+    /// Images read as maps, with the generation they were read at.
+    images: HashMap<UntypedAssetId, (u64, Result<Arc<EnvMap>, String>)>,
 }
 
-/// The image a [`LightSource::Equirect`] or [`LightSource::CameraEnvironment`]
-/// source reads.
+impl LightingCache {
+    /// `image` (asset `id` at `generation`) as a lat-long map, read once
+    /// per generation.
+    fn image_map(
+        &mut self,
+        id: UntypedAssetId,
+        generation: u64,
+        image: &Image,
+        what: &str,
+    ) -> Result<Arc<EnvMap>, String> {
+        match self.images.get(&id) {
+            Some((g, m)) if *g == generation => m.clone(),
+            _ => {
+                let m = image_to_envmap(image, what).map(Arc::new);
+                self.images.insert(id, (generation, m.clone()));
+                m
+            }
+        }
+    }
+}
+
+/// The map a [`LightSource::Equirect`] or [`LightSource::CameraEnvironment`]
+/// source reads (its image as a lat-long map, [`convert::image_to_envmap`]).
 #[derive(Clone, Copy, Debug)]
-pub struct SourceImage<'a> {
-    /// A lat-long map or a cubemap.
-    pub image: &'a Image,
-    /// Its name in messages.
-    pub what: &'a str,
+pub struct SourceMap<'a> {
+    /// The map.
+    pub map: &'a EnvMap,
     /// How far it is turned about +y already, degrees (a skybox's
     /// rotation), added to [`AvatarLighting::rotation_deg`].
     pub rotation_deg: f32,
 }
 
-/// The light vector of `lighting` for `model`; `image` is the source image
-/// (the map, or the camera's cubemap) when the source needs one.
+/// The light vector of `lighting` for `model`; `image` is the source's map
+/// (its image, or the camera's cubemap, read as a map) when the source needs
+/// one.
 pub fn light_vector(
     lighting: &AvatarLighting,
     model: &AvatarModel,
-    image: Option<SourceImage<'_>>,
+    image: Option<SourceMap<'_>>,
     cache: &mut LightingCache,
 ) -> Result<LightVector, String> {
     let n = model.n_lights();
@@ -214,11 +238,7 @@ pub fn light_vector(
                 }
                 _ => "the environment image is not loaded".to_string(),
             })?;
-            from_map(
-                &image_to_envmap(source.image, source.what)?,
-                image_rotate,
-                cache,
-            )?
+            from_map(source.map, image_rotate, cache)?
         }
     };
     let mut gain = (lighting.exposure_ev as f64).exp2() as f32;
@@ -280,13 +300,23 @@ type AvatarQuery<'w, 's> = Query<
     (
         Entity,
         &'static Avatar,
+        &'static GlobalTransform,
         Ref<'static, AvatarLighting>,
         Option<&'static LightingKey>,
         Option<&'static ResolvedLight>,
     ),
 >;
 
-/// Recomputes each avatar's [`ResolvedLight`] when its inputs change.
+/// True for sources that turn with [`AvatarLighting::rotation_deg`] (and
+/// with the head).
+fn turns(source: &LightSource) -> bool {
+    !matches!(source, LightSource::Uniform(_) | LightSource::Vector(_))
+}
+
+/// Recomputes each avatar's [`ResolvedLight`] when its inputs change. Map
+/// and SH sources are turned against the head's yaw (to whole degrees) so
+/// that the light comes from the same world directions whichever way the
+/// avatar faces.
 #[allow(clippy::too_many_arguments)]
 pub fn update_lighting(
     mut commands: Commands,
@@ -316,11 +346,21 @@ pub fn update_lighting(
     let camera = main
         .and_then(|e| cameras.get(e).ok())
         .map(|(_, _, _, s, l)| (s, l));
-    for (entity, avatar, lighting, key, current) in &avatars {
+    for (entity, avatar, transform, lighting, key, current) in &avatars {
         let Some(model) = models.get(&avatar.model) else {
             continue;
         };
         let handle = source_image(&lighting.source, camera);
+        let head = transform.compute_transform().rotation * avatar.head_pose.rotation;
+        let head_yaw = if turns(&lighting.source) {
+            yaw_deg(head).round() as i32
+        } else {
+            0
+        };
+        let image_generation = |h: &Handle<Image>| {
+            let id = h.id().untyped();
+            (id, generations.get(&id).copied().unwrap_or(0))
+        };
         let new_key = LightingKey {
             model: avatar.model.id(),
             model_generation: generations
@@ -328,13 +368,10 @@ pub fn update_lighting(
                 .copied()
                 .unwrap_or(0),
             image: handle.as_ref().map(|(h, yaw)| {
-                let id = h.id().untyped();
-                (
-                    id,
-                    generations.get(&id).copied().unwrap_or(0),
-                    yaw.to_bits(),
-                )
+                let (id, g) = image_generation(h);
+                (id, g, yaw.to_bits())
             }),
+            head_yaw,
         };
         if current.is_some() && !lighting.is_changed() && key == Some(&new_key) {
             continue;
@@ -346,20 +383,34 @@ pub fn update_lighting(
                 .and_then(|(h, _)| h.path().map(|p| p.to_string()))
                 .unwrap_or_else(|| "the environment image".to_string()),
         };
-        let image = match &handle {
-            Some((h, yaw)) => match images.get(h) {
-                Some(image) => Some(SourceImage {
-                    image,
-                    what: &what,
-                    rotation_deg: *yaw,
-                }),
+        let map = match &handle {
+            Some((h, yaw)) => {
                 // Still loading: its load event will bring us back.
-                None => continue,
-            },
+                let Some(image) = images.get(h) else {
+                    continue;
+                };
+                let (id, g) = image_generation(h);
+                Some(cache.image_map(id, g, image, &what).map(|m| (m, *yaw)))
+            }
             None => None,
         };
-        let light = light_vector(&lighting, model, image, &mut cache)
-            .map(|v| LightInput::from_channels(v.r, v.g, v.b));
+        let turned = AvatarLighting {
+            rotation_deg: lighting.rotation_deg - head_yaw as f32,
+            ..(*lighting).clone()
+        };
+        let light = match map.transpose() {
+            Ok(map) => light_vector(
+                &turned,
+                model,
+                map.as_ref().map(|(m, yaw)| SourceMap {
+                    map: m,
+                    rotation_deg: *yaw,
+                }),
+                &mut cache,
+            ),
+            Err(e) => Err(e),
+        };
+        let light = light.map(|v| LightInput::from_channels(v.r, v.g, v.b));
         if let Err(e) = &light {
             error!("avatar {entity}: lighting: {e}");
         }
@@ -377,7 +428,9 @@ impl Plugin for AvatarLightingPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(
             PostUpdate,
-            update_lighting.before(crate::decode::DecodeSystems),
+            update_lighting
+                .after(TransformSystems::Propagate)
+                .before(crate::decode::DecodeSystems),
         );
     }
 }
