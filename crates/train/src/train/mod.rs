@@ -190,8 +190,9 @@ fn set_weight(w: &mut LossWeights, spec: &str) -> Result<()> {
         "prim_rt" => &mut w.prim_rt,
         "volume" => &mut w.volume,
         "kld" => &mut w.kld,
+        "pose" => &mut w.pose,
         other => bail!(
-            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume or kld)"
+            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume, kld or pose)"
         ),
     };
     *slot = v;
@@ -222,6 +223,14 @@ fn zero_linear(l: &mut burn::nn::Linear) {
 fn zero_pose_head(mut model: AvatarModel) -> AvatarModel {
     zero_linear(&mut model.encoder.pose);
     zero_linear(&mut model.mesh.fc3);
+    // The primitives start exactly on the template too (their deltas 0).
+    if let Some(up) = model.transform.net.ups.last_mut() {
+        up.conv.weight = up
+            .conv
+            .weight
+            .clone()
+            .map(|t| t.zeros_like().detach().require_grad());
+    }
     model
 }
 
