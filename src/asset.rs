@@ -10,7 +10,7 @@
 //! load failure whose message names the file, the field or tensor, and what
 //! was expected and found; the app keeps running.
 
-use crate::runtime::{Decoder, RuntimeError};
+use crate::runtime::{Decoder, ExpressionModel, RuntimeError};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
 use bevy::prelude::*;
@@ -36,19 +36,35 @@ pub struct AvatarModel {
     /// The ONNX Runtime session over the decoders, or why there is none
     /// (ONNX Runtime unavailable): the decoding plugin reports it once.
     pub decoder: Result<Arc<Decoder>, String>,
+    /// The ONNX Runtime session over `expression.onnx` (blendshape weights
+    /// -> expression code), when the package has one, or why there is no
+    /// session (ONNX Runtime unavailable).
+    pub expression: Option<Result<Arc<ExpressionModel>, String>>,
 }
 
 impl AvatarModel {
     /// A model from a validated package; `threads` intra-op threads for its
     /// session. Fails when the template does not parse or the decoders do
     /// not match the manifest; ONNX Runtime being unavailable is not a
-    /// failure (it is kept in [`AvatarModel::decoder`]).
+    /// failure (it is kept in [`AvatarModel::decoder`] and
+    /// [`AvatarModel::expression`]); an expression model that does not match
+    /// the manifest is.
     pub fn from_package(package: Package, threads: usize) -> Result<AvatarModel, String> {
         let template = package.template_mesh().map_err(|e| e.to_string())?;
         let decoder = match Decoder::new(&package.decoders, &package.manifest, threads) {
             Ok(d) => Ok(Arc::new(d)),
             Err(RuntimeError::Unavailable(why)) => Err(why),
             Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
+        };
+        let expression = match (&package.manifest.expression, &package.expression) {
+            (Some(spec), Some(bytes)) => {
+                match ExpressionModel::new(bytes, spec, package.manifest.config.z_dim) {
+                    Ok(e) => Some(Ok(Arc::new(e))),
+                    Err(RuntimeError::Unavailable(why)) => Some(Err(why)),
+                    Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
+                }
+            }
+            _ => None,
         };
         Ok(AvatarModel {
             layout: Arc::new(package.manifest.layout.clone()),
@@ -57,6 +73,7 @@ impl AvatarModel {
             decoders_onnx: package.decoders.into(),
             expression_onnx: package.expression.map(Into::into),
             decoder,
+            expression,
         })
     }
 

@@ -1,7 +1,9 @@
 //! The ONNX Runtime side of the plugin, in one place: the process-wide
 //! environment (the library is loaded at run time, `ort`'s `load-dynamic`),
 //! a [`Decoder`] (one `ort` session over a package's `decoders.onnx`,
-//! checked against the manifest) and one decode run.
+//! checked against the manifest) and one decode run, and an
+//! [`ExpressionModel`] (one session over its `expression.onnx`, blendshape
+//! weights -> expression code).
 //!
 //! The library is found at `ORT_DYLIB_PATH` ([`DYLIB_ENV`]), else at
 //! [`DEFAULT_DYLIB`] under the current folder (where `cargo xtask test`
@@ -15,10 +17,10 @@ use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 use travatar_core::package::interface::{
-    INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB, OUTPUT_TRANSFORMS,
-    OUTPUT_VERTICES, TRANSFORM_CHANNELS, check_tensors,
+    INPUT_BLENDSHAPES, INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB,
+    OUTPUT_TRANSFORMS, OUTPUT_VERTICES, OUTPUT_Z, TRANSFORM_CHANNELS, check_tensors,
 };
-use travatar_core::package::{DimSpec, Manifest, TensorSpec};
+use travatar_core::package::{DimSpec, ExpressionFile, Manifest, OnnxFile, TensorSpec};
 
 /// The environment variable naming the ONNX Runtime library.
 pub const DYLIB_ENV: &str = "ORT_DYLIB_PATH";
@@ -188,39 +190,48 @@ fn reported(outlets: &[Outlet]) -> (Vec<TensorSpec>, Vec<String>) {
     (specs, not_float)
 }
 
+/// A session over `bytes` (the package file `spec` describes) with
+/// `threads` intra-op threads, refusing a model whose tensors are not
+/// float32 or not those `spec` declares (naming the tensor and both
+/// shapes).
+fn checked_session(bytes: &[u8], spec: &OnnxFile, threads: usize) -> Result<Session, RuntimeError> {
+    let env = environment().map_err(RuntimeError::Unavailable)?;
+    let file = &spec.file;
+    let model = |e: String| RuntimeError::Model(format!("{file}: {e}"));
+    let session = Session::builder(env)
+        .map_err(|e| model(format!("session builder: {e}")))?
+        .with_intra_threads(threads.max(1))
+        .map_err(|e| model(format!("intra-op threads: {e}")))?
+        .commit_from_memory(bytes)
+        .map_err(|e| model(format!("ONNX Runtime refuses the model: {e}")))?;
+    let (inputs, mut bad) = reported(session.inputs());
+    let (outputs, bad_out) = reported(session.outputs());
+    bad.extend(bad_out);
+    if !bad.is_empty() {
+        return Err(model(bad.join("; ")));
+    }
+    let mut problems = Vec::new();
+    for (kind, declared, actual) in [
+        ("input", &spec.inputs, &inputs),
+        ("output", &spec.outputs, &outputs),
+    ] {
+        if let Err(e) = check_tensors(file, kind, declared, actual) {
+            problems.push(e);
+        }
+    }
+    if !problems.is_empty() {
+        return Err(RuntimeError::Model(problems.join("; ")));
+    }
+    Ok(session)
+}
+
 impl Decoder {
     /// A session over `bytes` (the decoders file of the package described
     /// by `manifest`), with `threads` intra-op threads, refusing a model
     /// whose inputs or outputs are not the manifest's (naming the tensor
     /// and both shapes).
     pub fn new(bytes: &[u8], manifest: &Manifest, threads: usize) -> Result<Decoder, RuntimeError> {
-        let env = environment().map_err(RuntimeError::Unavailable)?;
-        let file = &manifest.decoders.file;
-        let model = |e: String| RuntimeError::Model(format!("{file}: {e}"));
-        let session = Session::builder(env)
-            .map_err(|e| model(format!("session builder: {e}")))?
-            .with_intra_threads(threads.max(1))
-            .map_err(|e| model(format!("intra-op threads: {e}")))?
-            .commit_from_memory(bytes)
-            .map_err(|e| model(format!("ONNX Runtime refuses the model: {e}")))?;
-        let (inputs, mut bad) = reported(session.inputs());
-        let (outputs, bad_out) = reported(session.outputs());
-        bad.extend(bad_out);
-        if !bad.is_empty() {
-            return Err(model(bad.join("; ")));
-        }
-        let mut problems = Vec::new();
-        for (kind, declared, actual) in [
-            ("input", &manifest.decoders.inputs, &inputs),
-            ("output", &manifest.decoders.outputs, &outputs),
-        ] {
-            if let Err(e) = check_tensors(file, kind, declared, actual) {
-                problems.push(e);
-            }
-        }
-        if !problems.is_empty() {
-            return Err(RuntimeError::Model(problems.join("; ")));
-        }
+        let session = checked_session(bytes, &manifest.decoders, threads)?;
         let c = &manifest.config;
         Ok(Decoder {
             session: Mutex::new(session),
@@ -308,5 +319,79 @@ impl Decoder {
             opacity,
             rgb,
         })
+    }
+}
+
+/// One ONNX Runtime session over a package's `expression.onnx`: blendshape
+/// weights (the manifest's `expression.blendshapes` order) -> expression
+/// code. A small MLP: one run takes microseconds to a few milliseconds.
+#[derive(Debug)]
+pub struct ExpressionModel {
+    session: Mutex<Session>,
+    n_blendshapes: usize,
+    z_dim: usize,
+}
+
+impl ExpressionModel {
+    /// A session over `bytes` (the package's expression model, described by
+    /// `spec`; `z_dim` from its config), with one intra-op thread, refusing
+    /// a model whose tensors are not the manifest's.
+    pub fn new(
+        bytes: &[u8],
+        spec: &ExpressionFile,
+        z_dim: usize,
+    ) -> Result<ExpressionModel, RuntimeError> {
+        let session = checked_session(bytes, &spec.onnx, 1)?;
+        Ok(ExpressionModel {
+            session: Mutex::new(session),
+            n_blendshapes: spec.blendshapes.len(),
+            z_dim,
+        })
+    }
+
+    /// The number of blendshape weights the model takes.
+    pub fn n_blendshapes(&self) -> usize {
+        self.n_blendshapes
+    }
+
+    /// The expression code of one set of weights. Fewer weights than the
+    /// model takes are padded with zeros (channels the source lacks); more,
+    /// or a non-finite weight, is an error, and so is a non-finite code.
+    pub fn run(&self, weights: &[f32]) -> Result<Vec<f32>, String> {
+        let n = self.n_blendshapes;
+        if weights.len() > n {
+            return Err(format!(
+                "{} blendshape weights, the expression model takes {n}",
+                weights.len()
+            ));
+        }
+        if let Some(i) = weights.iter().position(|w| !w.is_finite()) {
+            return Err(format!("blendshape weight {i} is not finite"));
+        }
+        let mut input = weights.to_vec();
+        input.resize(n, 0.0);
+        let tensor = Tensor::from_array(([1, n], input)).map_err(|e| format!("input tensor: {e}"))?;
+        let mut session = self.session.lock().map_err(|_| {
+            "the expression session was poisoned by an earlier panic".to_string()
+        })?;
+        let out = session
+            .run(ort::inputs![INPUT_BLENDSHAPES => tensor])
+            .map_err(|e| format!("ONNX Runtime failed to run the expression model: {e}"))?;
+        let (_, z) = out
+            .get(OUTPUT_Z)
+            .ok_or_else(|| format!("the expression model gave no output `{OUTPUT_Z}`"))?
+            .try_extract_tensor::<f32>()
+            .map_err(|e| format!("output `{OUTPUT_Z}`: {e}"))?;
+        if z.len() != self.z_dim {
+            return Err(format!(
+                "the expression model gave {} values, z_dim is {}",
+                z.len(),
+                self.z_dim
+            ));
+        }
+        if z.iter().any(|v| !v.is_finite()) {
+            return Err("the expression model gave a non-finite code".into());
+        }
+        Ok(z.to_vec())
     }
 }
