@@ -3,11 +3,22 @@
 //! [`AvatarDrive`] into the expression code the decoders take
 //! ([`ExpressionInput`]).
 //!
-//! Today the drive is an explicit code or an entry of the package's
-//! expression bank. [`AvatarDrive::Blendshapes`] is reserved for the
-//! expression MLP (`expression.onnx`, blendshape weights -> `z`): resolving
-//! it belongs here, in [`resolve_drive`], and nowhere else; until then such
-//! an avatar reports an error once and is not decoded.
+//! The drive is an explicit code, an entry of the package's expression
+//! bank, or blendshape weights run through the package's expression model
+//! (`expression.onnx`, blendshape weights -> `z`; one ONNX Runtime session
+//! per loaded package, [`AvatarModel::expression`]). The expression model
+//! is a small MLP: it runs inline in [`resolve_drive`], once per change of
+//! the drive. An avatar whose drive cannot be resolved (no expression model
+//! in the package, a code of the wrong length, ...) reports an error once
+//! and is not decoded; the app keeps running.
+//!
+//! Sources that write the drive every frame (a recorded Live Link Face clip,
+//! the app's live UDP stream, a webcam) are in [`livelink`] (and `webcam`,
+//! behind the `webcam` feature).
+
+pub mod livelink;
+#[cfg(feature = "webcam")]
+pub mod webcam;
 
 use crate::asset::AvatarModel;
 use crate::lighting::AvatarLighting;
@@ -32,9 +43,10 @@ pub enum AvatarDrive {
     ExpressionCode(Vec<f32>),
     /// An entry of the package's expression bank.
     Bank(BankEntry),
-    /// Blendshape weights (the package's `expression.blendshapes` order,
-    /// ARKit names for Live Link), to run through `expression.onnx`.
-    /// Reserved: not resolved yet.
+    /// Blendshape weights in the package's `expression.blendshapes` order
+    /// (ARKit's names for Live Link; [`livelink::package_weights`] maps
+    /// ARKit weights to it), run through `expression.onnx`. Fewer weights
+    /// than the package names are padded with zeros.
     Blendshapes(Vec<f32>),
 }
 
@@ -111,10 +123,18 @@ pub fn resolve(drive: &AvatarDrive, model: &AvatarModel) -> Result<Vec<f32>, Str
                     if bank.len() > 5 { ", ..." } else { "" }
                 )
             }),
-        AvatarDrive::Blendshapes(_) => Err(match model.manifest.expression {
-            Some(_) => "blendshape drive: running expression.onnx is not implemented yet".into(),
-            None => "blendshape drive: the package has no expression.onnx".into(),
-        }),
+        AvatarDrive::Blendshapes(w) => match &model.expression {
+            Some(Ok(e)) => e.run(w).map_err(|e| format!("blendshape drive: {e}")),
+            Some(Err(why)) => Err(format!(
+                "blendshape drive: cannot run the package's expression model: {why}"
+            )),
+            None => Err(
+                "blendshape drive: the package has no expression model (expression.onnx; \
+                 `travatar-train expression` adds one to a run before export): drive it with \
+                 an expression code or a bank entry instead"
+                    .into(),
+            ),
+        },
     }
 }
 
@@ -142,20 +162,26 @@ pub fn resolve_drive(
             continue;
         };
         let code = resolve(&avatar.drive, model);
-        if let Err(e) = &code {
-            error!("avatar {entity}: {e}");
-        }
         if current.map(|c| &c.0) != Some(&code) {
+            // Logged when it appears, not again while it stays the same.
+            if let Err(e) = &code {
+                error!("avatar {entity}: {e}");
+            }
             commands.entity(entity).insert(ExpressionInput(code));
         }
     }
 }
+
+/// The system set of [`resolve_drive`] (in `PreUpdate`): drive sources
+/// that write [`Avatar::drive`] run before it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ResolveDriveSystems;
 
 /// Turns drives into expression codes ([`resolve_drive`], in `PreUpdate`).
 pub struct AvatarDrivePlugin;
 
 impl Plugin for AvatarDrivePlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(PreUpdate, resolve_drive);
+        app.add_systems(PreUpdate, resolve_drive.in_set(ResolveDriveSystems));
     }
 }
