@@ -7,7 +7,9 @@
 //! | plugin | does |
 //! |---|---|
 //! | [`AvatarAssetPlugin`] | loads `.travatar` packages as [`AvatarModel`] assets (refusing broken or mismatched ones with a message naming what is wrong) |
-//! | [`AvatarDrivePlugin`] | turns each [`Avatar`]'s [`AvatarDrive`] into an expression code |
+//! | [`AvatarDrivePlugin`] | turns each [`Avatar`]'s [`AvatarDrive`] into an expression code (blendshapes through the package's `expression.onnx`) |
+//! | [`LiveLinkDrivePlugin`] | drives avatars from Live Link Face: a recorded CSV clip ([`LiveLinkCsvDrive`]) or the app's UDP stream ([`LiveLinkUdpDrive`]) |
+//! | `WebcamDrivePlugin` (feature `webcam`) | drives avatars from a webcam through a user-given face-blendshape ONNX model (`drive::webcam`) |
 //! | [`AvatarLightingPlugin`] | turns each avatar's [`AvatarLighting`] (light vector, SH, HDR map, the camera's skybox) into the package's light vector |
 //! | [`AvatarDecodePlugin`] | runs the package's decoders (ONNX Runtime, [`runtime`]) off the main thread and sets each avatar's [`AvatarPrimitives`] |
 //! | [`TravatarRenderPlugin`] | ray-marches every [`AvatarPrimitives`] entity in every 3D camera, occluding and occluded by the scene's meshes |
@@ -34,6 +36,9 @@ pub mod runtime;
 pub use asset::{AvatarAssetPlugin, AvatarModel, AvatarModelLoader};
 pub use avatar::{AvatarFrame, AvatarPrimitives};
 pub use decode::{AvatarCamera, AvatarDecodePlugin, DecodeState};
+pub use drive::livelink::{
+    LiveLinkClip, LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,
+};
 pub use drive::{Avatar, AvatarDrive, AvatarDrivePlugin, BankEntry};
 pub use lighting::{AvatarLighting, AvatarLightingPlugin, LightSource, ResolvedLight};
 pub use render::{MarchLimits, TravatarRenderPlugin};
@@ -50,11 +55,15 @@ pub struct TravatarPlugin;
 
 impl PluginGroup for TravatarPlugin {
     fn build(self) -> PluginGroupBuilder {
-        PluginGroupBuilder::start::<Self>()
+        let group = PluginGroupBuilder::start::<Self>()
             .add(AvatarAssetPlugin::default())
             .add(AvatarDrivePlugin)
+            .add(LiveLinkDrivePlugin)
             .add(AvatarLightingPlugin)
             .add(AvatarDecodePlugin)
-            .add(TravatarRenderPlugin)
+            .add(TravatarRenderPlugin);
+        #[cfg(feature = "webcam")]
+        let group = group.add(drive::webcam::WebcamDrivePlugin);
+        group
     }
 }

@@ -370,10 +370,12 @@ impl ExpressionModel {
         }
         let mut input = weights.to_vec();
         input.resize(n, 0.0);
-        let tensor = Tensor::from_array(([1, n], input)).map_err(|e| format!("input tensor: {e}"))?;
-        let mut session = self.session.lock().map_err(|_| {
-            "the expression session was poisoned by an earlier panic".to_string()
-        })?;
+        let tensor =
+            Tensor::from_array(([1, n], input)).map_err(|e| format!("input tensor: {e}"))?;
+        let mut session = self
+            .session
+            .lock()
+            .map_err(|_| "the expression session was poisoned by an earlier panic".to_string())?;
         let out = session
             .run(ort::inputs![INPUT_BLENDSHAPES => tensor])
             .map_err(|e| format!("ONNX Runtime failed to run the expression model: {e}"))?;
