@@ -28,7 +28,19 @@ pub struct Args {
 
 impl Args {
     /// Parses the command line; `name` is the example's name.
+    // Not every example calls it: puppet takes its own options out first.
+    #[allow(dead_code)]
     pub fn parse(name: &str) -> Result<Args, String> {
+        Args::parse_from(name, std::env::args().skip(1), "")
+    }
+
+    /// Parses `args` (the command line without the program name); `usage`
+    /// is appended to the usage line (the example's own options).
+    pub fn parse_from(
+        name: &str,
+        args: impl IntoIterator<Item = String>,
+        usage: &str,
+    ) -> Result<Args, String> {
         let mut a = Args {
             package: PathBuf::from(DEFAULT_PACKAGE),
             headless: false,
@@ -36,7 +48,7 @@ impl Args {
             out: PathBuf::from(format!("target/{name}")),
             size: (320, 320),
         };
-        let mut it = std::env::args().skip(1);
+        let mut it = args.into_iter();
         while let Some(arg) = it.next() {
             let mut value = |flag: &str| it.next().ok_or(format!("{flag} needs a value"));
             match arg.as_str() {
@@ -60,7 +72,7 @@ impl Args {
                 "-h" | "--help" => {
                     return Err(format!(
                         "usage: {name} [PACKAGE] [--headless] [--frames N] [--out DIR] \
-                         [--size WxH]"
+                         [--size WxH]{usage}"
                     ));
                 }
                 s if s.starts_with("--") => {

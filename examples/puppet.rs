@@ -1,0 +1,308 @@
+//! An avatar puppeteered by Live Link Face: a recorded CSV clip (looping)
+//! or the iPhone app's live UDP stream, under an HDR environment map shown
+//! as the camera's skybox and lighting the avatar through it, as in the
+//! relight example.
+//!
+//! ```text
+//! cargo run --example puppet --features window -- [PACKAGE] [--csv FILE | --udp PORT] [--env MAP.exr]
+//! cargo run --example puppet -- [PACKAGE] [--csv FILE | --udp PORT] [--env MAP.exr] --headless [--frames N] [--out DIR] [--size WxH]
+//! ```
+//!
+//! `PACKAGE` defaults to `assets/demo/avatar.travatar` (what `cargo xtask
+//! demo` exports); it needs an expression model (`expression.onnx`) to
+//! follow the blendshapes (`tests/data/tiny.travatar` has one). `--csv`
+//! defaults to `assets/clips/synthetic.csv`; `--udp PORT` listens instead
+//! (the app's default port is 11111; point the app's Live Link target at
+//! this machine). `--env` defaults to `assets/env/studio.exr`. Headless (no
+//! window, works on lavapipe): renders `N` frames (default 6) into
+//! `DIR/puppet_0000.png`, ... (default `target/puppet`); with a clip the
+//! frames are spread evenly over it, with UDP each shows the newest packet.
+
+mod common;
+
+use bevy::camera::RenderTarget;
+use bevy::light::Skybox;
+use bevy::prelude::*;
+use common::{Args, Orbit, run_headless};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use travatar::core::drive::{CsvClip, CsvOptions, DEFAULT_PORT};
+use travatar::core::envmap::EnvMap;
+use travatar::drive::livelink::{LiveLinkUdpState, log_clip_warnings};
+use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
+use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
+use travatar::lighting::{LightingCache, light_vector};
+use travatar::{
+    Avatar, AvatarCamera, AvatarLighting, AvatarModel, LightSource, LiveLinkClip, LiveLinkCsvDrive,
+    LiveLinkUdpDrive,
+};
+
+const CUBE_SIZE: usize = 128;
+const NAME: &str = "puppet";
+const USAGE: &str = " [--csv FILE | --udp PORT] [--env MAP.exr]";
+
+/// Where the face comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Source {
+    /// A recorded Live Link Face CSV.
+    Csv(PathBuf),
+    /// The app's UDP stream on this port.
+    Udp(u16),
+}
+
+/// The command line: the examples' shared options and puppet's own.
+pub struct PuppetArgs {
+    /// Package, headless mode, frames, output.
+    pub common: Args,
+    /// The face source.
+    pub source: Source,
+    /// The environment map.
+    pub env: PathBuf,
+}
+
+/// The repository root (where `assets/` is).
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+impl PuppetArgs {
+    /// Parses `args` (without the program name).
+    pub fn parse(args: impl IntoIterator<Item = String>) -> Result<PuppetArgs, String> {
+        let mut source = Source::Csv(root().join("assets/clips/synthetic.csv"));
+        let mut env = root().join("assets/env/studio.exr");
+        let mut rest = Vec::new();
+        let mut it = args.into_iter();
+        while let Some(arg) = it.next() {
+            let mut value = |flag: &str| it.next().ok_or(format!("{flag} needs a value"));
+            match arg.as_str() {
+                "--csv" => source = Source::Csv(PathBuf::from(value("--csv")?)),
+                "--udp" => {
+                    let v = value("--udp")?;
+                    source = Source::Udp(v.parse().map_err(|e| {
+                        format!("--udp {v}: {e} (a UDP port, e.g. {DEFAULT_PORT})")
+                    })?);
+                }
+                "--env" => env = PathBuf::from(value("--env")?),
+                _ => rest.push(arg),
+            }
+        }
+        Ok(PuppetArgs {
+            common: Args::parse_from(NAME, rest, USAGE)?,
+            source,
+            env,
+        })
+    }
+}
+
+/// The map as a skybox, and its automatic-exposure gain for the package.
+#[derive(Resource)]
+struct Environment {
+    file: PathBuf,
+    cube: Handle<Image>,
+    gain: Option<f32>,
+}
+
+fn load_environment(path: &Path, images: &mut Assets<Image>) -> Result<Environment, String> {
+    let (map, _) = EnvMap::load(path).map_err(|e| e.to_string())?;
+    Ok(Environment {
+        file: path.to_path_buf(),
+        cube: images.add(equirect_to_cube(&map, CUBE_SIZE)),
+        gain: None,
+    })
+}
+
+/// The skybox shows the map with the avatar's exposure, in the radiance
+/// units the marcher writes (so sky and avatar agree), as in relight.
+fn sync_skybox(
+    mut env: ResMut<Environment>,
+    models: Res<Assets<AvatarModel>>,
+    mut cache: Local<LightingCache>,
+    avatars: Query<(&Avatar, &AvatarLighting)>,
+    mut cameras: Query<(&mut Skybox, &bevy::camera::Exposure)>,
+) {
+    let Ok((avatar, lighting)) = avatars.single() else {
+        return;
+    };
+    if env.gain.is_none()
+        && let Some(model) = models.get(&avatar.model)
+    {
+        let raw = AvatarLighting {
+            auto_exposure: false,
+            exposure_ev: 0.0,
+            ..AvatarLighting::new(LightSource::EquirectFile(env.file.clone()))
+        };
+        env.gain = light_vector(&raw, model, None, &mut cache)
+            .ok()
+            .map(|l| auto_exposure_gain(&l, model.manifest.light_scale.mean_sum));
+    }
+    let auto = if lighting.auto_exposure {
+        env.gain.unwrap_or(1.0)
+    } else {
+        1.0
+    };
+    for (mut sky, exposure) in &mut cameras {
+        let image = Some(env.cube.clone());
+        if sky.image != image {
+            sky.image = image;
+        }
+        sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
+    }
+}
+
+/// Spawns the avatar (driven by `source`) and the camera; the clip is read
+/// here (its warnings logged) so that it can live outside the asset folder.
+fn spawn_scene(
+    app: &mut App,
+    package_file: &str,
+    source: &Source,
+    target: Option<(Handle<Image>, CaptureSink)>,
+) -> Result<(), String> {
+    let world = app.world_mut();
+    let model: Handle<AvatarModel> = world
+        .resource::<AssetServer>()
+        .load(package_file.to_string());
+    let mut avatar = world.spawn((
+        Avatar::new(model),
+        AvatarLighting::new(LightSource::CameraEnvironment),
+    ));
+    match source {
+        Source::Csv(path) => {
+            let clip = CsvClip::load(path, &CsvOptions::default()).map_err(|e| e.to_string())?;
+            log_clip_warnings(path, &clip);
+            let clip = avatar.world_scope(|w| {
+                w.resource_mut::<Assets<LiveLinkClip>>()
+                    .add(LiveLinkClip(clip))
+            });
+            avatar.insert(LiveLinkCsvDrive::new(clip));
+        }
+        Source::Udp(port) => {
+            avatar.insert(LiveLinkUdpDrive::new(*port));
+        }
+    }
+    let orbit = Orbit {
+        yaw: 0.0,
+        pitch: 0.0,
+        distance: 1.0,
+        target: Vec3::ZERO,
+    };
+    let mut camera = world.spawn((
+        Camera3d::default(),
+        bevy::camera::Exposure::default(),
+        // TonyMcMapFace (the default) needs the `tonemapping_luts` feature.
+        bevy::core_pipeline::tonemapping::Tonemapping::AcesFitted,
+        Skybox::default(),
+        AvatarCamera,
+        orbit,
+        orbit.transform(),
+    ));
+    if let Some((image, sink)) = target {
+        camera.insert((
+            RenderTarget::Image(image.clone().into()),
+            CaptureImage { image, sink },
+        ));
+    }
+    Ok(())
+}
+
+/// Renders `args.common.frames` frames headless into `args.common.out`.
+pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
+    let (dir, file) = args.common.asset_location()?;
+    let mut app = headless_app(Some(&dir));
+    let (w, h) = args.common.size;
+    let mut images = app.world_mut().resource_mut::<Assets<Image>>();
+    let image = capture_target(&mut images, w, h);
+    let env = load_environment(&args.env, &mut images)?;
+    app.insert_resource(env).add_systems(Update, sync_skybox);
+    let sink = CaptureSink::default();
+    spawn_scene(&mut app, &file, &args.source, Some((image, sink.clone())))?;
+    let frames = args.common.frames.max(1);
+    run_headless(app, &args.common, sink, NAME, |world, k| {
+        // A clip is posed by hand: frame k shows clip time k / N of it.
+        let clips = world
+            .query::<&LiveLinkCsvDrive>()
+            .iter(world)
+            .map(|d| d.clip.clone())
+            .collect::<Vec<_>>();
+        let duration = clips
+            .first()
+            .and_then(|c| world.resource::<Assets<LiveLinkClip>>().get(c))
+            .map(|c| c.0.duration());
+        let mut drives = world.query::<&mut LiveLinkCsvDrive>();
+        for mut d in drives.iter_mut(world) {
+            d.playing = false;
+            d.position = duration.unwrap_or(0.0) * k as f64 / frames as f64;
+        }
+        match duration {
+            Some(_) => {
+                let t = drives.iter(world).next().map_or(0.0, |d| d.position);
+                format!("clip time {t:.2} s")
+            }
+            None => {
+                let mut states = world.query::<&LiveLinkUdpState>();
+                match states.iter(world).next() {
+                    Some(s) => {
+                        let (ok, bad) = s.counts();
+                        format!("{ok} packets, {bad} malformed")
+                    }
+                    None => "no source yet".into(),
+                }
+            }
+        }
+    })
+}
+
+fn main() -> ExitCode {
+    let result = PuppetArgs::parse(std::env::args().skip(1)).and_then(|args| {
+        if args.common.headless {
+            run_puppet_headless(&args)
+        } else {
+            run_window(&args)
+        }
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{NAME}: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(feature = "window")]
+fn run_window(args: &PuppetArgs) -> Result<(), String> {
+    let (dir, file) = args.common.asset_location()?;
+    let mut app = App::new();
+    app.add_plugins(DefaultPlugins.set(AssetPlugin {
+        file_path: dir.to_string_lossy().into_owned(),
+        ..default()
+    }))
+    .add_plugins(travatar::TravatarPlugin);
+    let env = load_environment(
+        &args.env,
+        &mut app.world_mut().resource_mut::<Assets<Image>>(),
+    )?;
+    app.insert_resource(env).add_systems(
+        Update,
+        (common::orbit_keys, sync_skybox, orbit_camera).chain(),
+    );
+    spawn_scene(&mut app, &file, &args.source, None)?;
+    app.run();
+    Ok(())
+}
+
+/// The camera follows its orbit (arrow keys, `W`/`S`).
+#[cfg(feature = "window")]
+fn orbit_camera(mut cameras: Query<(&Orbit, &mut Transform)>) {
+    for (orbit, mut transform) in &mut cameras {
+        *transform = orbit.transform();
+    }
+}
+
+#[cfg(not(feature = "window"))]
+fn run_window(_args: &PuppetArgs) -> Result<(), String> {
+    Err(
+        "this build has no window: run with `--headless`, or build with `--features window` \
+         (winit, X11)"
+            .into(),
+    )
+}
