@@ -1,0 +1,389 @@
+//! Drive sources: a Live Link Face CSV clip plays with Bevy's `Time` and
+//! loops; the UDP source takes packets over loopback (newest wins,
+//! malformed ones skipped); blendshape drives run through the fixture's
+//! `expression.onnx`; the puppet example renders headless.
+//!
+//! The expression model and the example's decodes need ONNX Runtime
+//! (`ORT_DYLIB_PATH`): without it those tests print a note and pass, unless
+//! `TRAVATAR_REQUIRE_ORT=1`.
+
+mod common;
+
+#[allow(dead_code)] // the example's `main` is not called here
+#[path = "../examples/puppet.rs"]
+mod puppet;
+
+use bevy::asset::AssetPlugin;
+use bevy::prelude::*;
+use bevy::time::TimeUpdateStrategy;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use travatar::core::drive::{BlendshapeFrame, CsvClip, LiveLinkPacket, arkit};
+use travatar::core::package::Package;
+use travatar::drive::livelink::{LiveLinkUdpState, head_rotation, weights_in_order};
+use travatar::drive::resolve;
+use travatar::runtime::environment;
+use travatar::{
+    Avatar, AvatarAssetPlugin, AvatarDrive, AvatarDrivePlugin, AvatarModel, LiveLinkClip,
+    LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,
+};
+
+const FIXTURE: &str = "tests/data/tiny.travatar";
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// True when ONNX Runtime can be used; else prints why (and panics when
+/// `TRAVATAR_REQUIRE_ORT=1`).
+fn have_runtime(test: &str) -> bool {
+    match environment() {
+        Ok(_) => true,
+        Err(why) => {
+            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
+                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
+            }
+            eprintln!("note: skipping {test}: {why}");
+            false
+        }
+    }
+}
+
+/// An app with the drive plugins and no renderer; `Time` advances by
+/// `step` each update.
+fn drive_app(step: Duration) -> App {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin::default(),
+        AvatarAssetPlugin::default(),
+        AvatarDrivePlugin,
+        LiveLinkDrivePlugin,
+    ))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(step));
+    common::start(&mut app);
+    app
+}
+
+const JAW: usize = 17;
+
+/// `n` rows at 10 fps: row `i` has `JawOpen = i / 10` and head yaw `i / 100`.
+fn ramp_clip(n: usize) -> CsvClip {
+    assert_eq!(arkit::index("jawOpen"), Some(JAW));
+    let frames = (0..n)
+        .map(|i| {
+            let mut f = BlendshapeFrame {
+                time: i as f64 / 10.0,
+                head: Some([i as f32 / 100.0, 0.0, 0.0]),
+                ..BlendshapeFrame::default()
+            };
+            f.weights[JAW] = i as f32 / 10.0;
+            f
+        })
+        .collect();
+    CsvClip::from_frames(frames, 10.0).unwrap()
+}
+
+fn drive_weights(app: &App, e: Entity) -> Vec<f32> {
+    match &app.world().get::<Avatar>(e).unwrap().drive {
+        AvatarDrive::Blendshapes(w) => w.clone(),
+        other => panic!("expected a blendshape drive, got {other:?}"),
+    }
+}
+
+#[test]
+fn csv_drive_advances_with_time_and_loops() {
+    let mut app = drive_app(Duration::from_millis(100));
+    let clip = app
+        .world_mut()
+        .resource_mut::<Assets<LiveLinkClip>>()
+        .add(LiveLinkClip(ramp_clip(5)));
+    let e = app
+        .world_mut()
+        .spawn((Avatar::new(Handle::default()), LiveLinkCsvDrive::new(clip)))
+        .id();
+    // Duration 0.5 s (5 rows at 10 fps): positions step by 0.1 s and wrap.
+    let mut positions = Vec::new();
+    for _ in 0..8 {
+        app.update();
+        let drive = app.world().get::<LiveLinkCsvDrive>(e).unwrap().clone();
+        let frame = app.world().get::<LiveLinkFrame>(e).unwrap().0;
+        assert!((0.0..0.5).contains(&drive.position), "{}", drive.position);
+        assert!((frame.time - drive.position).abs() < 1e-9);
+        // No model: the weights are in ARKit order; rows are sampled at
+        // their own times, so JawOpen is the position (the wrap blends the
+        // last row back to the first).
+        let w = drive_weights(&app, e);
+        assert_eq!(w.len(), arkit::COUNT);
+        if drive.position <= 0.4 + 1e-6 {
+            assert!((w[JAW] as f64 - drive.position).abs() < 1e-4, "{w:?}");
+        }
+        let rot = app.world().get::<Avatar>(e).unwrap().head_pose.rotation;
+        let yaw = frame.head.unwrap()[0];
+        assert!(rot.abs_diff_eq(head_rotation([yaw, 0.0, 0.0]), 1e-6));
+        positions.push(drive.position);
+    }
+    let steps: Vec<f64> = positions
+        .windows(2)
+        .map(|p| (p[1] - p[0]).rem_euclid(0.5))
+        .collect();
+    for s in &steps {
+        assert!((s - 0.1).abs() < 1e-6, "steps {steps:?} of {positions:?}");
+    }
+    assert!(
+        positions.windows(2).any(|p| p[1] < p[0]),
+        "never looped: {positions:?}"
+    );
+
+    // Paused: the position stays; not looping: it holds at the end.
+    app.world_mut()
+        .get_mut::<LiveLinkCsvDrive>(e)
+        .unwrap()
+        .playing = false;
+    let before = app.world().get::<LiveLinkCsvDrive>(e).unwrap().position;
+    app.update();
+    assert_eq!(
+        app.world().get::<LiveLinkCsvDrive>(e).unwrap().position,
+        before
+    );
+    {
+        let mut d = app.world_mut().get_mut::<LiveLinkCsvDrive>(e).unwrap();
+        d.playing = true;
+        d.looping = false;
+        d.speed = 4.0;
+    }
+    for _ in 0..3 {
+        app.update();
+    }
+    let d = app.world().get::<LiveLinkCsvDrive>(e).unwrap();
+    assert!((d.position - 0.5).abs() < 1e-9, "{}", d.position);
+    assert!((drive_weights(&app, e)[JAW] - 0.4).abs() < 1e-6);
+}
+
+#[test]
+fn csv_clip_loads_as_an_asset() {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: root().join("assets").to_string_lossy().into_owned(),
+            ..default()
+        },
+        AvatarAssetPlugin::default(),
+        AvatarDrivePlugin,
+        LiveLinkDrivePlugin,
+    ));
+    common::start(&mut app);
+    let clip: Handle<LiveLinkClip> = app
+        .world()
+        .resource::<AssetServer>()
+        .load("clips/synthetic.csv");
+    let t0 = Instant::now();
+    while app
+        .world()
+        .resource::<Assets<LiveLinkClip>>()
+        .get(&clip)
+        .is_none()
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the clip did not load"
+        );
+        app.update();
+    }
+    let loaded = app
+        .world()
+        .resource::<Assets<LiveLinkClip>>()
+        .get(&clip)
+        .unwrap();
+    assert!(loaded.0.duration() > 1.0);
+    assert!(
+        loaded
+            .0
+            .frames()
+            .iter()
+            .any(|f| f.weights.iter().any(|&w| w > 0.0))
+    );
+}
+
+fn send(socket: &UdpSocket, port: u16, bytes: &[u8]) {
+    socket.send_to(bytes, ("127.0.0.1", port)).unwrap();
+}
+
+fn packet(jaw: f32, yaw: f32) -> Vec<u8> {
+    let mut f = BlendshapeFrame {
+        head: Some([yaw, 0.0, 0.0]),
+        ..BlendshapeFrame::default()
+    };
+    f.weights[JAW] = jaw;
+    LiveLinkPacket::from_frame(&f, "test", "00000000-0000-0000-0000-000000000000", (60, 1))
+        .encode()
+        .unwrap()
+}
+
+/// Updates until `done` holds (a guard against hangs, not a frame count).
+fn update_until(app: &mut App, what: &str, done: impl Fn(&mut App) -> bool) {
+    let t0 = Instant::now();
+    loop {
+        app.update();
+        if done(app) {
+            return;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "timed out: {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn udp_drive_takes_the_newest_packet_and_skips_malformed_ones() {
+    let mut app = drive_app(Duration::from_millis(16));
+    let e = app
+        .world_mut()
+        .spawn((Avatar::new(Handle::default()), LiveLinkUdpDrive::new(0)))
+        .id();
+    update_until(&mut app, "the socket", |app| {
+        app.world().get::<LiveLinkUdpState>(e).is_some()
+    });
+    let port = app
+        .world()
+        .get::<LiveLinkUdpState>(e)
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    // Nothing received yet: the drive is untouched.
+    app.update();
+    assert_eq!(
+        app.world().get::<Avatar>(e).unwrap().drive,
+        AvatarDrive::Neutral
+    );
+
+    let sender = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let good = packet(0.25, 0.2);
+    send(&sender, port, b"not a live link packet");
+    send(&sender, port, &good[..good.len() - 1]); // truncated
+    let mut trailing = good.clone();
+    trailing.push(0);
+    send(&sender, port, &trailing);
+    send(&sender, port, &good);
+    let counts = |app: &mut App| app.world().get::<LiveLinkUdpState>(e).unwrap().counts();
+    update_until(&mut app, "one good and three malformed packets", |app| {
+        counts(app) == (1, 3) && app.world().get::<LiveLinkFrame>(e).is_some()
+    });
+    app.update();
+    let w = drive_weights(&app, e);
+    assert_eq!(w.len(), arkit::COUNT);
+    assert!((w[JAW] - 0.25).abs() < 1e-6);
+    let rot = app.world().get::<Avatar>(e).unwrap().head_pose.rotation;
+    assert!(rot.abs_diff_eq(head_rotation([0.2, 0.0, 0.0]), 1e-6));
+
+    // Two packets between frames: the newer one wins.
+    send(&sender, port, &packet(0.5, 0.0));
+    send(&sender, port, &packet(0.75, 0.0));
+    let t0 = Instant::now();
+    while counts(&mut app).0 < 3 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "packets not received"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    app.update();
+    app.update();
+    assert!((drive_weights(&app, e)[JAW] - 0.75).abs() < 1e-6);
+    assert_eq!(counts(&mut app), (3, 3));
+}
+
+fn fixture_model() -> AvatarModel {
+    let package = Package::read(&root().join(FIXTURE)).unwrap();
+    AvatarModel::from_package(package, 1).unwrap()
+}
+
+#[test]
+fn blendshapes_resolve_through_the_expression_model() {
+    if !have_runtime("blendshapes_resolve_through_the_expression_model") {
+        return;
+    }
+    let model = fixture_model();
+    let z_dim = model.manifest.config.z_dim;
+    let names = &model.manifest.expression.as_ref().unwrap().blendshapes;
+    assert_eq!(names.len(), arkit::COUNT);
+
+    let mut a = BlendshapeFrame::default();
+    a.set_weight("jawOpen", 0.8);
+    let mut b = BlendshapeFrame::default();
+    b.set_weight("MOUTHSMILELEFT", 0.9);
+    b.set_weight("eyeBlinkRight", 1.0);
+    let za = resolve(
+        &AvatarDrive::Blendshapes(weights_in_order(&a, names)),
+        &model,
+    )
+    .unwrap();
+    let zb = resolve(
+        &AvatarDrive::Blendshapes(weights_in_order(&b, names)),
+        &model,
+    )
+    .unwrap();
+    for z in [&za, &zb] {
+        assert_eq!(z.len(), z_dim);
+        assert!(z.iter().all(|v| v.is_finite()));
+    }
+    let d: f32 = za.iter().zip(&zb).map(|(x, y)| (x - y).abs()).sum();
+    assert!(d > 1e-4, "different weights gave the same code");
+
+    // Missing channels are zero; too many or non-finite weights are errors.
+    let short = resolve(&AvatarDrive::Blendshapes(vec![]), &model).unwrap();
+    let zeros = resolve(&AvatarDrive::Blendshapes(vec![0.0; 52]), &model).unwrap();
+    assert_eq!(short, zeros);
+    let err = resolve(&AvatarDrive::Blendshapes(vec![0.0; 53]), &model).unwrap_err();
+    assert!(err.contains("53") && err.contains("52"), "{err}");
+    let mut nan = vec![0.0; 52];
+    nan[3] = f32::NAN;
+    let err = resolve(&AvatarDrive::Blendshapes(nan), &model).unwrap_err();
+    assert!(err.contains("not finite"), "{err}");
+}
+
+#[test]
+fn a_package_without_an_expression_model_says_so() {
+    let mut package = Package::read(&root().join(FIXTURE)).unwrap();
+    package.manifest.expression = None;
+    package.expression = None;
+    let model = AvatarModel::from_package(package, 1).unwrap();
+    assert!(model.expression.is_none());
+    let err = resolve(&AvatarDrive::Blendshapes(vec![0.5; 52]), &model).unwrap_err();
+    assert!(err.contains("no expression model"), "{err}");
+    // Other drives still resolve.
+    assert_eq!(
+        resolve(&AvatarDrive::Neutral, &model).unwrap().len(),
+        model.manifest.config.z_dim
+    );
+}
+
+#[test]
+fn puppet_renders_headless_with_the_clip() {
+    let _serial = common::SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out: PathBuf = std::env::temp_dir().join(format!("travatar-puppet-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let args = puppet::PuppetArgs::parse(
+        [
+            root().join(FIXTURE).to_string_lossy().as_ref(),
+            "--headless",
+            "--frames",
+            "3",
+            "--size",
+            "48x48",
+            "--out",
+            out.to_string_lossy().as_ref(),
+        ]
+        .map(String::from),
+    )
+    .unwrap();
+    assert!(matches!(args.source, puppet::Source::Csv(_)));
+    puppet::run_puppet_headless(&args).unwrap();
+    for k in 0..3 {
+        let png = out.join(format!("puppet_{k:04}.png"));
+        assert!(png.is_file(), "{} missing", png.display());
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
