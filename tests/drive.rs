@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use travatar::core::drive::{BlendshapeFrame, CsvClip, LiveLinkPacket, arkit};
 use travatar::core::package::Package;
 use travatar::drive::livelink::{LiveLinkUdpState, head_rotation, weights_in_order};
-use travatar::drive::resolve;
+use travatar::drive::{ExpressionInput, resolve};
 use travatar::runtime::environment;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarDrive, AvatarDrivePlugin, AvatarModel, LiveLinkClip,
@@ -386,4 +386,66 @@ fn puppet_renders_headless_with_the_clip() {
         assert!(png.is_file(), "{} missing", png.display());
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Spawns an avatar of `model` played by a ramp clip in `app`.
+fn spawn_clip_avatar(app: &mut App, model: AvatarModel) -> Entity {
+    let world = app.world_mut();
+    let model = world.resource_mut::<Assets<AvatarModel>>().add(model);
+    let clip = world
+        .resource_mut::<Assets<LiveLinkClip>>()
+        .add(LiveLinkClip(ramp_clip(5)));
+    world
+        .spawn((Avatar::new(model), LiveLinkCsvDrive::new(clip)))
+        .id()
+}
+
+#[test]
+fn a_played_clip_gives_codes_or_one_error() {
+    // Without an expression model: one error, kept while the clip plays.
+    let mut app = drive_app(Duration::from_millis(100));
+    let mut package = Package::read(&root().join(FIXTURE)).unwrap();
+    package.manifest.expression = None;
+    package.expression = None;
+    let e = spawn_clip_avatar(&mut app, AvatarModel::from_package(package, 1).unwrap());
+    app.update();
+    app.update();
+    let first = app
+        .world()
+        .entity(e)
+        .get_ref::<ExpressionInput>()
+        .unwrap()
+        .last_changed();
+    for _ in 0..3 {
+        app.update();
+        let input = app.world().entity(e).get_ref::<ExpressionInput>().unwrap();
+        let err = input.0.as_ref().unwrap_err();
+        assert!(err.contains("no expression model"), "{err}");
+        assert_eq!(
+            input.last_changed(),
+            first,
+            "the error was set (and logged) again"
+        );
+    }
+
+    // With one: a code of z_dim per frame, changing as the clip plays.
+    if !have_runtime("a_played_clip_gives_codes_or_one_error") {
+        return;
+    }
+    let mut app = drive_app(Duration::from_millis(100));
+    let model = fixture_model();
+    let z_dim = model.manifest.config.z_dim;
+    let e = spawn_clip_avatar(&mut app, model);
+    let mut codes = Vec::new();
+    for _ in 0..3 {
+        app.update();
+        let input = app.world().get::<ExpressionInput>(e).unwrap();
+        let z = input.0.clone().unwrap();
+        assert_eq!(z.len(), z_dim);
+        codes.push(z);
+    }
+    assert!(
+        codes.windows(2).all(|c| c[0] != c[1]),
+        "the code did not follow the clip"
+    );
 }
