@@ -16,7 +16,8 @@
 //! this machine). `--env` defaults to `assets/env/studio.exr`. Headless (no
 //! window, works on lavapipe): renders `N` frames (default 6) into
 //! `DIR/puppet_0000.png`, ... (default `target/puppet`); with a clip the
-//! frames are spread evenly over it, with UDP each shows the newest packet.
+//! frames are spread evenly over it, with UDP each shows the newest packet
+//! when the frame starts (the drive is held while it decodes and renders).
 
 mod common;
 
@@ -28,7 +29,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use travatar::core::drive::{CsvClip, CsvOptions, DEFAULT_PORT};
 use travatar::core::envmap::EnvMap;
-use travatar::drive::livelink::{LiveLinkUdpState, log_clip_warnings};
+use travatar::drive::livelink::{LiveLinkDriveSystems, LiveLinkUdpState, log_clip_warnings};
 use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
 use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
 use travatar::lighting::{LightingCache, light_vector};
@@ -204,6 +205,17 @@ fn spawn_scene(
     Ok(())
 }
 
+/// Headless, a stream is shown frame by frame: once a packet has been
+/// applied the drive holds it until the next output frame (else a 60 Hz
+/// stream would change the avatar faster than it decodes and renders).
+fn hold_after_packet(mut drives: Query<(&mut LiveLinkUdpDrive, &LiveLinkUdpState)>) {
+    for (mut drive, state) in &mut drives {
+        if !drive.paused && state.last_frame().is_some() {
+            drive.paused = true;
+        }
+    }
+}
+
 /// Renders `args.common.frames` frames headless into `args.common.out`.
 pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     let (dir, file) = args.common.asset_location()?;
@@ -212,7 +224,9 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     let mut images = app.world_mut().resource_mut::<Assets<Image>>();
     let image = capture_target(&mut images, w, h);
     let env = load_environment(&args.env, &mut images)?;
-    app.insert_resource(env).add_systems(Update, sync_skybox);
+    app.insert_resource(env)
+        .add_systems(Update, sync_skybox)
+        .add_systems(PreUpdate, hold_after_packet.after(LiveLinkDriveSystems));
     let sink = CaptureSink::default();
     spawn_scene(&mut app, &file, &args.source, Some((image, sink.clone())))?;
     let frames = args.common.frames.max(1);
@@ -238,6 +252,10 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
                 format!("clip time {t:.2} s")
             }
             None => {
+                // The next update applies the newest packet, then holds it.
+                for mut d in world.query::<&mut LiveLinkUdpDrive>().iter_mut(world) {
+                    d.paused = false;
+                }
                 let mut states = world.query::<&LiveLinkUdpState>();
                 match states.iter(world).next() {
                     Some(s) => {

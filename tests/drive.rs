@@ -293,6 +293,29 @@ fn udp_drive_takes_the_newest_packet_and_skips_malformed_ones() {
     app.update();
     assert!((drive_weights(&app, e)[JAW] - 0.75).abs() < 1e-6);
     assert_eq!(counts(&mut app), (3, 3));
+
+    // Paused: packets are received but the drive holds until resumed.
+    app.world_mut()
+        .get_mut::<LiveLinkUdpDrive>(e)
+        .unwrap()
+        .paused = true;
+    send(&sender, port, &packet(0.125, 0.0));
+    let t0 = Instant::now();
+    while counts(&mut app).0 < 4 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "packet not received"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    app.update();
+    assert!((drive_weights(&app, e)[JAW] - 0.75).abs() < 1e-6);
+    app.world_mut()
+        .get_mut::<LiveLinkUdpDrive>(e)
+        .unwrap()
+        .paused = false;
+    app.update();
+    assert!((drive_weights(&app, e)[JAW] - 0.125).abs() < 1e-6);
 }
 
 fn fixture_model() -> AvatarModel {

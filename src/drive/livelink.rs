@@ -269,12 +269,20 @@ pub struct LiveLinkUdpDrive {
     pub port: u16,
     /// Turn the avatar's head by the packets' head rotation.
     pub head: bool,
+    /// Hold the last applied packet: packets are still received (and the
+    /// newest kept), but applied only once this is off again (e.g. to
+    /// render a stream frame by frame, headless).
+    pub paused: bool,
 }
 
 impl LiveLinkUdpDrive {
     /// Listens on `port`, turning the head.
     pub fn new(port: u16) -> Self {
-        LiveLinkUdpDrive { port, head: true }
+        LiveLinkUdpDrive {
+            port,
+            head: true,
+            paused: false,
+        }
     }
 }
 
@@ -308,6 +316,11 @@ impl LiveLinkUdpState {
             .as_ref()
             .map(LiveLinkReceiver::local_addr)
             .map_err(Clone::clone)
+    }
+
+    /// The frame of the last packet applied, if any.
+    pub fn last_frame(&self) -> Option<&BlendshapeFrame> {
+        self.last.as_ref().map(|(f, _)| f)
     }
 
     /// Packets decoded and packets skipped as malformed so far.
@@ -366,7 +379,8 @@ pub fn receive_udp_drives(
             state.malformed_reported = stats.malformed;
             state.last_warning = Some(Instant::now());
         }
-        if let Some((packet, at)) = receiver.latest_packet()
+        if !drive.paused
+            && let Some((packet, at)) = receiver.latest_packet()
             && state.last.is_none_or(|(_, t)| t != at)
         {
             let frame = packet.to_frame();
