@@ -5,8 +5,9 @@
 //! [`Package::from_zip_bytes`], so every check of the core's reader applies
 //! (format and version, light count and directions, tensor shapes against
 //! the config, template counts, layout, expression bank). When ONNX Runtime
-//! is available it also opens the decoders ([`Decoder::new`]) and refuses a
-//! model whose tensors are not the manifest's. A refused package is an asset
+//! is available it also opens the decoders ([`Decoder::new`]) and the
+//! expression model ([`ExpressionModel::new`]) and refuses a model whose
+//! tensors are not the manifest's. A refused package is an asset
 //! load failure whose message names the file, the field or tensor, and what
 //! was expected and found; the app keeps running.
 
@@ -36,9 +37,8 @@ pub struct AvatarModel {
     /// The ONNX Runtime session over the decoders, or why there is none
     /// (ONNX Runtime unavailable): the decoding plugin reports it once.
     pub decoder: Result<Arc<Decoder>, String>,
-    /// The ONNX Runtime session over `expression.onnx` (blendshape weights
-    /// -> expression code), when the package has one, or why there is no
-    /// session (ONNX Runtime unavailable).
+    /// The session over `expression.onnx` when the package has one (or why
+    /// there is none), for blendshape drives.
     pub expression: Option<Result<Arc<ExpressionModel>, String>>,
 }
 
@@ -46,9 +46,7 @@ impl AvatarModel {
     /// A model from a validated package; `threads` intra-op threads for its
     /// session. Fails when the template does not parse or the decoders do
     /// not match the manifest; ONNX Runtime being unavailable is not a
-    /// failure (it is kept in [`AvatarModel::decoder`] and
-    /// [`AvatarModel::expression`]); an expression model that does not match
-    /// the manifest is.
+    /// failure (it is kept in [`AvatarModel::decoder`]).
     pub fn from_package(package: Package, threads: usize) -> Result<AvatarModel, String> {
         let template = package.template_mesh().map_err(|e| e.to_string())?;
         let decoder = match Decoder::new(&package.decoders, &package.manifest, threads) {
@@ -56,15 +54,15 @@ impl AvatarModel {
             Err(RuntimeError::Unavailable(why)) => Err(why),
             Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
         };
-        let expression = match (&package.manifest.expression, &package.expression) {
-            (Some(spec), Some(bytes)) => {
-                match ExpressionModel::new(bytes, spec, package.manifest.config.z_dim) {
-                    Ok(e) => Some(Ok(Arc::new(e))),
-                    Err(RuntimeError::Unavailable(why)) => Some(Err(why)),
-                    Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
-                }
-            }
-            _ => None,
+        let expression = match package
+            .expression
+            .as_deref()
+            .and_then(|b| ExpressionModel::new(b, &package.manifest, 1))
+        {
+            None => None,
+            Some(Ok(e)) => Some(Ok(Arc::new(e))),
+            Some(Err(RuntimeError::Unavailable(why))) => Some(Err(why)),
+            Some(Err(e @ RuntimeError::Model(_))) => return Err(e.to_string()),
         };
         Ok(AvatarModel {
             layout: Arc::new(package.manifest.layout.clone()),

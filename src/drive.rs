@@ -3,18 +3,19 @@
 //! [`AvatarDrive`] into the expression code the decoders take
 //! ([`ExpressionInput`]).
 //!
-//! The drive is an explicit code, an entry of the package's expression
-//! bank, or blendshape weights run through the package's expression model
-//! (`expression.onnx`, blendshape weights -> `z`; one ONNX Runtime session
-//! per loaded package, [`AvatarModel::expression`]). The expression model
-//! is a small MLP: it runs inline in [`resolve_drive`], once per change of
-//! the drive. An avatar whose drive cannot be resolved (no expression model
+//! The drive is the neutral code, an explicit code, an entry of the
+//! package's expression bank, or blendshape weights run through the
+//! package's expression MLP (`expression.onnx`, blendshape weights -> `z`,
+//! one ONNX Runtime session per loaded package, [`AvatarModel::expression`];
+//! a few microseconds: run in place, in [`resolve_drive`], once per change of
+//! the drive). An avatar whose drive cannot be resolved (no expression model
 //! in the package, a code of the wrong length, ...) reports an error once
 //! and is not decoded; the app keeps running.
 //!
-//! Sources that write the drive every frame (a recorded Live Link Face clip,
-//! the app's live UDP stream, a webcam) are in [`livelink`] (and `webcam`,
-//! behind the `webcam` feature).
+//! Sources that write the drive every frame (a recorded Live Link Face
+//! clip, the app's live UDP stream, a webcam) are in [`livelink`] (and
+//! `webcam`, behind the `webcam` feature): they set
+//! [`AvatarDrive::Blendshapes`] in the package's blendshape order.
 
 pub mod livelink;
 #[cfg(feature = "webcam")]
@@ -45,8 +46,8 @@ pub enum AvatarDrive {
     Bank(BankEntry),
     /// Blendshape weights in the package's `expression.blendshapes` order
     /// (ARKit's names for Live Link; [`livelink::package_weights`] maps
-    /// ARKit weights to it), run through `expression.onnx`. Fewer weights
-    /// than the package names are padded with zeros.
+    /// ARKit weights to it, a channel the source lacks being 0), run
+    /// through `expression.onnx`.
     Blendshapes(Vec<f32>),
 }
 
@@ -124,16 +125,17 @@ pub fn resolve(drive: &AvatarDrive, model: &AvatarModel) -> Result<Vec<f32>, Str
                 )
             }),
         AvatarDrive::Blendshapes(w) => match &model.expression {
-            Some(Ok(e)) => e.run(w).map_err(|e| format!("blendshape drive: {e}")),
-            Some(Err(why)) => Err(format!(
-                "blendshape drive: cannot run the package's expression model: {why}"
-            )),
             None => Err(
                 "blendshape drive: the package has no expression model (expression.onnx; \
                  `travatar-train expression` adds one to a run before export): drive it with \
                  an expression code or a bank entry instead"
                     .into(),
             ),
+            Some(Err(why)) => Err(format!("blendshape drive: {why}")),
+            Some(Ok(_)) if w.iter().any(|v| !v.is_finite()) => {
+                Err("blendshape drive: the weights are not finite".into())
+            }
+            Some(Ok(e)) => e.run(w).map_err(|m| format!("blendshape drive: {m}")),
         },
     }
 }

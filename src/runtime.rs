@@ -1,9 +1,7 @@
 //! The ONNX Runtime side of the plugin, in one place: the process-wide
 //! environment (the library is loaded at run time, `ort`'s `load-dynamic`),
 //! a [`Decoder`] (one `ort` session over a package's `decoders.onnx`,
-//! checked against the manifest) and one decode run, and an
-//! [`ExpressionModel`] (one session over its `expression.onnx`, blendshape
-//! weights -> expression code).
+//! checked against the manifest) and one decode run.
 //!
 //! The library is found at `ORT_DYLIB_PATH` ([`DYLIB_ENV`]), else at
 //! [`DEFAULT_DYLIB`] under the current folder (where `cargo xtask test`
@@ -16,11 +14,12 @@ use ort::value::{Outlet, Tensor, TensorElementType, ValueType};
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
+use travatar_core::package::interface::{INPUT_BLENDSHAPES, OUTPUT_Z};
 use travatar_core::package::interface::{
-    INPUT_BLENDSHAPES, INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB,
-    OUTPUT_TRANSFORMS, OUTPUT_VERTICES, OUTPUT_Z, TRANSFORM_CHANNELS, check_tensors,
+    INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB, OUTPUT_TRANSFORMS,
+    OUTPUT_VERTICES, TRANSFORM_CHANNELS, check_tensors,
 };
-use travatar_core::package::{DimSpec, ExpressionFile, Manifest, OnnxFile, TensorSpec};
+use travatar_core::package::{DimSpec, Manifest, OnnxFile, TensorSpec};
 
 /// The environment variable naming the ONNX Runtime library.
 pub const DYLIB_ENV: &str = "ORT_DYLIB_PATH";
@@ -190,14 +189,17 @@ fn reported(outlets: &[Outlet]) -> (Vec<TensorSpec>, Vec<String>) {
     (specs, not_float)
 }
 
-/// A session over `bytes` (the package file `spec` describes) with
-/// `threads` intra-op threads, refusing a model whose tensors are not
-/// float32 or not those `spec` declares (naming the tensor and both
-/// shapes).
-fn checked_session(bytes: &[u8], spec: &OnnxFile, threads: usize) -> Result<Session, RuntimeError> {
+/// A session over `bytes`, the ONNX file `file` declares, with `threads`
+/// intra-op threads, refusing a model whose inputs or outputs are not the
+/// declared ones (naming the tensor and both shapes) or not float32.
+pub fn open_session(
+    bytes: &[u8],
+    file: &OnnxFile,
+    threads: usize,
+) -> Result<Session, RuntimeError> {
     let env = environment().map_err(RuntimeError::Unavailable)?;
-    let file = &spec.file;
-    let model = |e: String| RuntimeError::Model(format!("{file}: {e}"));
+    let name = &file.file;
+    let model = |e: String| RuntimeError::Model(format!("{name}: {e}"));
     let session = Session::builder(env)
         .map_err(|e| model(format!("session builder: {e}")))?
         .with_intra_threads(threads.max(1))
@@ -212,17 +214,38 @@ fn checked_session(bytes: &[u8], spec: &OnnxFile, threads: usize) -> Result<Sess
     }
     let mut problems = Vec::new();
     for (kind, declared, actual) in [
-        ("input", &spec.inputs, &inputs),
-        ("output", &spec.outputs, &outputs),
+        ("input", &file.inputs, &inputs),
+        ("output", &file.outputs, &outputs),
     ] {
-        if let Err(e) = check_tensors(file, kind, declared, actual) {
+        if let Err(e) = check_tensors(name, kind, declared, actual) {
             problems.push(e);
         }
     }
-    if !problems.is_empty() {
-        return Err(RuntimeError::Model(problems.join("; ")));
+    if problems.is_empty() {
+        Ok(session)
+    } else {
+        Err(RuntimeError::Model(problems.join("; ")))
     }
-    Ok(session)
+}
+
+/// The first output of a run, checked to hold `len` floats.
+fn output<'a>(
+    out: &'a ort::session::SessionOutputs<'_>,
+    name: &str,
+    len: usize,
+) -> Result<&'a [f32], String> {
+    let (_, data) = out
+        .get(name)
+        .ok_or_else(|| format!("the model gave no output `{name}`"))?
+        .try_extract_tensor::<f32>()
+        .map_err(|e| format!("output `{name}`: {e}"))?;
+    if data.len() != len {
+        return Err(format!(
+            "output `{name}` has {} values, expected {len}",
+            data.len()
+        ));
+    }
+    Ok(data)
 }
 
 impl Decoder {
@@ -231,7 +254,7 @@ impl Decoder {
     /// whose inputs or outputs are not the manifest's (naming the tensor
     /// and both shapes).
     pub fn new(bytes: &[u8], manifest: &Manifest, threads: usize) -> Result<Decoder, RuntimeError> {
-        let session = checked_session(bytes, &manifest.decoders, threads)?;
+        let session = open_session(bytes, &manifest.decoders, threads)?;
         let c = &manifest.config;
         Ok(Decoder {
             session: Mutex::new(session),
@@ -285,21 +308,7 @@ impl Decoder {
         let out = session
             .run(feed)
             .map_err(|e| format!("ONNX Runtime failed to run the decoders: {e}"))?;
-        let get = |name: &str, per_item: usize| -> Result<&[f32], String> {
-            let (_, data) = out
-                .get(name)
-                .ok_or_else(|| format!("the decoders gave no output `{name}`"))?
-                .try_extract_tensor::<f32>()
-                .map_err(|e| format!("output `{name}`: {e}"))?;
-            if data.len() != b * per_item {
-                return Err(format!(
-                    "output `{name}` has {} values, expected {} ({b} x {per_item})",
-                    data.len(),
-                    b * per_item
-                ));
-            }
-            Ok(data)
-        };
+        let get = |name: &str, per_item: usize| output(&out, name, b * per_item);
         let nv = self.n_prim * self.voxels;
         let vertices = get(OUTPUT_VERTICES, self.n_mesh * 3)?[..self.n_mesh * 3].to_vec();
         let transforms = get(OUTPUT_TRANSFORMS, TRANSFORM_CHANNELS * self.n_prim)?
@@ -322,9 +331,8 @@ impl Decoder {
     }
 }
 
-/// One ONNX Runtime session over a package's `expression.onnx`: blendshape
-/// weights (the manifest's `expression.blendshapes` order) -> expression
-/// code. A small MLP: one run takes microseconds to a few milliseconds.
+/// One ONNX Runtime session over a package's `expression.onnx`
+/// (blendshape weights -> expression code).
 #[derive(Debug)]
 pub struct ExpressionModel {
     session: Mutex<Session>,
@@ -333,67 +341,44 @@ pub struct ExpressionModel {
 }
 
 impl ExpressionModel {
-    /// A session over `bytes` (the package's expression model, described by
-    /// `spec`; `z_dim` from its config), with one intra-op thread, refusing
-    /// a model whose tensors are not the manifest's.
+    /// A session over `bytes`, the expression model `manifest` declares
+    /// (`None` when it declares none), checked like [`Decoder::new`].
     pub fn new(
         bytes: &[u8],
-        spec: &ExpressionFile,
-        z_dim: usize,
-    ) -> Result<ExpressionModel, RuntimeError> {
-        let session = checked_session(bytes, &spec.onnx, 1)?;
-        Ok(ExpressionModel {
-            session: Mutex::new(session),
-            n_blendshapes: spec.blendshapes.len(),
-            z_dim,
-        })
+        manifest: &Manifest,
+        threads: usize,
+    ) -> Option<Result<ExpressionModel, RuntimeError>> {
+        let e = manifest.expression.as_ref()?;
+        Some(
+            open_session(bytes, &e.onnx, threads).map(|session| ExpressionModel {
+                session: Mutex::new(session),
+                n_blendshapes: e.blendshapes.len(),
+                z_dim: manifest.config.z_dim,
+            }),
+        )
     }
 
-    /// The number of blendshape weights the model takes.
-    pub fn n_blendshapes(&self) -> usize {
-        self.n_blendshapes
-    }
-
-    /// The expression code of one set of weights. Fewer weights than the
-    /// model takes are padded with zeros (channels the source lacks); more,
-    /// or a non-finite weight, is an error, and so is a non-finite code.
+    /// The expression code of `weights` (one per blendshape, the manifest's
+    /// order).
     pub fn run(&self, weights: &[f32]) -> Result<Vec<f32>, String> {
-        let n = self.n_blendshapes;
-        if weights.len() > n {
+        if weights.len() != self.n_blendshapes {
             return Err(format!(
-                "{} blendshape weights, the expression model takes {n}",
-                weights.len()
+                "{} blendshape weights, the expression model takes {}",
+                weights.len(),
+                self.n_blendshapes
             ));
         }
-        if let Some(i) = weights.iter().position(|w| !w.is_finite()) {
-            return Err(format!("blendshape weight {i} is not finite"));
-        }
-        let mut input = weights.to_vec();
-        input.resize(n, 0.0);
-        let tensor =
-            Tensor::from_array(([1, n], input)).map_err(|e| format!("input tensor: {e}"))?;
+        let input = Tensor::from_array(([1, self.n_blendshapes], weights.to_vec()))
+            .map_err(|e| format!("input tensor: {e}"))?;
+        let feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
+            vec![(INPUT_BLENDSHAPES.into(), input.into())];
         let mut session = self
             .session
             .lock()
             .map_err(|_| "the expression session was poisoned by an earlier panic".to_string())?;
         let out = session
-            .run(ort::inputs![INPUT_BLENDSHAPES => tensor])
+            .run(feed)
             .map_err(|e| format!("ONNX Runtime failed to run the expression model: {e}"))?;
-        let (_, z) = out
-            .get(OUTPUT_Z)
-            .ok_or_else(|| format!("the expression model gave no output `{OUTPUT_Z}`"))?
-            .try_extract_tensor::<f32>()
-            .map_err(|e| format!("output `{OUTPUT_Z}`: {e}"))?;
-        if z.len() != self.z_dim {
-            return Err(format!(
-                "the expression model gave {} values, z_dim is {}",
-                z.len(),
-                self.z_dim
-            ));
-        }
-        if z.iter().any(|v| !v.is_finite()) {
-            return Err("the expression model gave a non-finite code".into());
-        }
-        Ok(z.to_vec())
+        Ok(output(&out, OUTPUT_Z, self.z_dim)?.to_vec())
     }
 }

@@ -15,10 +15,11 @@
 //! component, the model (loaded or reloaded), or the source image (loaded or
 //! modified; for the camera source, the camera's cubemap handle).
 //!
-//! The light vector is taken in the world frame with the avatar upright and
-//! facing +z, as in the capture: turning the environment is
-//! [`AvatarLighting::rotation_deg`]; an avatar's own rotation is not
-//! compensated.
+//! The capture lit the head facing +z: map and SH sources are turned by
+//! [`AvatarLighting::rotation_deg`] (plus, for the camera source, the yaw of
+//! the skybox's own `rotation`) and against the head's yaw (entity and head
+//! pose, whole degrees), so the light stays where the world has it as the
+//! avatar turns. Pitch and roll of the head are not compensated.
 
 pub mod convert;
 
@@ -30,6 +31,7 @@ use bevy::asset::UntypedAssetId;
 use bevy::light::{EnvironmentMapLight, Skybox};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
+use bevy::transform::TransformSystems;
 use convert::{auto_exposure_gain, image_to_envmap, scaled};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -112,7 +114,8 @@ pub struct ResolvedLight(pub Result<LightInput, String>);
 pub struct LightingKey {
     model: AssetId<AvatarModel>,
     model_generation: u64,
-    image: Option<(UntypedAssetId, u64)>,
+    image: Option<(UntypedAssetId, u64, u32)>,
+    head_yaw: i32,
 }
 
 /// Caches of the lighting system: cell tables and files read.
@@ -120,20 +123,56 @@ pub struct LightingKey {
 pub struct LightingCache {
     tables: TableCache,
     files: HashMap<PathBuf, Result<Arc<EnvMap>, String>>,
+    /// Images read as maps, with the generation they were read at.
+    images: HashMap<UntypedAssetId, (u64, Result<Arc<EnvMap>, String>)>,
 }
 
-/// The light vector of `lighting` for `model`; `image` is the source image
-/// (the map, or the camera's cubemap) when the source needs one.
+impl LightingCache {
+    /// `image` (asset `id` at `generation`) as a lat-long map, read once
+    /// per generation.
+    fn image_map(
+        &mut self,
+        id: UntypedAssetId,
+        generation: u64,
+        image: &Image,
+        what: &str,
+    ) -> Result<Arc<EnvMap>, String> {
+        match self.images.get(&id) {
+            Some((g, m)) if *g == generation => m.clone(),
+            _ => {
+                let m = image_to_envmap(image, what).map(Arc::new);
+                self.images.insert(id, (generation, m.clone()));
+                m
+            }
+        }
+    }
+}
+
+/// The map a [`LightSource::Equirect`] or [`LightSource::CameraEnvironment`]
+/// source reads (its image as a lat-long map, [`convert::image_to_envmap`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SourceMap<'a> {
+    /// The map.
+    pub map: &'a EnvMap,
+    /// How far it is turned about +y already, degrees (a skybox's
+    /// rotation), added to [`AvatarLighting::rotation_deg`].
+    pub rotation_deg: f32,
+}
+
+/// The light vector of `lighting` for `model`; `image` is the source's map
+/// (its image, or the camera's cubemap, read as a map) when the source needs
+/// one.
 pub fn light_vector(
     lighting: &AvatarLighting,
     model: &AvatarModel,
-    image: Option<(&Image, &str)>,
+    image: Option<SourceMap<'_>>,
     cache: &mut LightingCache,
 ) -> Result<LightVector, String> {
     let n = model.n_lights();
     let dirs = model.light_directions();
     let rotate = lighting.rotation_deg as f64;
-    let from_map = |map: &EnvMap, cache: &mut LightingCache| {
+    let image_rotate = rotate + image.map_or(0.0, |i| i.rotation_deg as f64);
+    let from_map = |map: &EnvMap, rotate: f64, cache: &mut LightingCache| {
         let table = cache
             .tables
             .get(&dirs, map.width, map.height, CellMode::Sphere, rotate)
@@ -190,16 +229,16 @@ pub fn light_vector(
                         .map_err(|e| e.to_string())
                 })
                 .clone()?;
-            from_map(&map, cache)?
+            from_map(&map, rotate, cache)?
         }
         LightSource::Equirect(_) | LightSource::CameraEnvironment => {
-            let (image, what) = image.ok_or_else(|| match lighting.source {
+            let source = image.ok_or_else(|| match lighting.source {
                 LightSource::CameraEnvironment => {
                     "the main camera has no Skybox or EnvironmentMapLight image".to_string()
                 }
                 _ => "the environment image is not loaded".to_string(),
             })?;
-            from_map(&image_to_envmap(image, what)?, cache)?
+            from_map(source.map, image_rotate, cache)?
         }
     };
     let mut gain = (lighting.exposure_ev as f64).exp2() as f32;
@@ -215,18 +254,26 @@ pub fn light_vector(
     Ok(scaled(&raw, gain))
 }
 
-/// The image a source reads, from the main camera for
+/// The turn about +y (degrees) of a cubemap rotation as Bevy applies it
+/// (`rotation` maps the map's directions to the world's): only its yaw
+/// counts.
+fn yaw_deg(rotation: Quat) -> f32 {
+    rotation.to_euler(EulerRot::YXZ).0.to_degrees()
+}
+
+/// The image a source reads and its turn about +y (degrees): the main
+/// camera's skybox, else its environment map light, for
 /// [`LightSource::CameraEnvironment`].
 fn source_image(
     source: &LightSource,
     camera: Option<(Option<&Skybox>, Option<&EnvironmentMapLight>)>,
-) -> Option<Handle<Image>> {
+) -> Option<(Handle<Image>, f32)> {
     match source {
-        LightSource::Equirect(h) => Some(h.clone()),
+        LightSource::Equirect(h) => Some((h.clone(), 0.0)),
         LightSource::CameraEnvironment => {
             let (sky, env) = camera?;
-            sky.and_then(|s| s.image.clone())
-                .or_else(|| env.map(|e| e.specular_map.clone()))
+            sky.and_then(|s| s.image.clone().map(|i| (i, yaw_deg(s.rotation))))
+                .or_else(|| env.map(|e| (e.specular_map.clone(), yaw_deg(e.rotation))))
         }
         _ => None,
     }
@@ -253,13 +300,23 @@ type AvatarQuery<'w, 's> = Query<
     (
         Entity,
         &'static Avatar,
+        &'static GlobalTransform,
         Ref<'static, AvatarLighting>,
         Option<&'static LightingKey>,
         Option<&'static ResolvedLight>,
     ),
 >;
 
-/// Recomputes each avatar's [`ResolvedLight`] when its inputs change.
+/// True for sources that turn with [`AvatarLighting::rotation_deg`] (and
+/// with the head).
+fn turns(source: &LightSource) -> bool {
+    !matches!(source, LightSource::Uniform(_) | LightSource::Vector(_))
+}
+
+/// Recomputes each avatar's [`ResolvedLight`] when its inputs change. Map
+/// and SH sources are turned against the head's yaw (to whole degrees) so
+/// that the light comes from the same world directions whichever way the
+/// avatar faces.
 #[allow(clippy::too_many_arguments)]
 pub fn update_lighting(
     mut commands: Commands,
@@ -289,21 +346,32 @@ pub fn update_lighting(
     let camera = main
         .and_then(|e| cameras.get(e).ok())
         .map(|(_, _, _, s, l)| (s, l));
-    for (entity, avatar, lighting, key, current) in &avatars {
+    for (entity, avatar, transform, lighting, key, current) in &avatars {
         let Some(model) = models.get(&avatar.model) else {
             continue;
         };
         let handle = source_image(&lighting.source, camera);
+        let head = transform.compute_transform().rotation * avatar.head_pose.rotation;
+        let head_yaw = if turns(&lighting.source) {
+            yaw_deg(head).round() as i32
+        } else {
+            0
+        };
+        let image_generation = |h: &Handle<Image>| {
+            let id = h.id().untyped();
+            (id, generations.get(&id).copied().unwrap_or(0))
+        };
         let new_key = LightingKey {
             model: avatar.model.id(),
             model_generation: generations
                 .get(&avatar.model.id().untyped())
                 .copied()
                 .unwrap_or(0),
-            image: handle.as_ref().map(|h| {
-                let id = h.id().untyped();
-                (id, generations.get(&id).copied().unwrap_or(0))
+            image: handle.as_ref().map(|(h, yaw)| {
+                let (id, g) = image_generation(h);
+                (id, g, yaw.to_bits())
             }),
+            head_yaw,
         };
         if current.is_some() && !lighting.is_changed() && key == Some(&new_key) {
             continue;
@@ -312,19 +380,37 @@ pub fn update_lighting(
             LightSource::CameraEnvironment => "the main camera's environment cubemap".to_string(),
             _ => handle
                 .as_ref()
-                .and_then(|h| h.path().map(|p| p.to_string()))
+                .and_then(|(h, _)| h.path().map(|p| p.to_string()))
                 .unwrap_or_else(|| "the environment image".to_string()),
         };
-        let image = match &handle {
-            Some(h) => match images.get(h) {
-                Some(i) => Some((i, what.as_str())),
+        let map = match &handle {
+            Some((h, yaw)) => {
                 // Still loading: its load event will bring us back.
-                None => continue,
-            },
+                let Some(image) = images.get(h) else {
+                    continue;
+                };
+                let (id, g) = image_generation(h);
+                Some(cache.image_map(id, g, image, &what).map(|m| (m, *yaw)))
+            }
             None => None,
         };
-        let light = light_vector(&lighting, model, image, &mut cache)
-            .map(|v| LightInput::from_channels(v.r, v.g, v.b));
+        let turned = AvatarLighting {
+            rotation_deg: lighting.rotation_deg - head_yaw as f32,
+            ..(*lighting).clone()
+        };
+        let light = match map.transpose() {
+            Ok(map) => light_vector(
+                &turned,
+                model,
+                map.as_ref().map(|(m, yaw)| SourceMap {
+                    map: m,
+                    rotation_deg: *yaw,
+                }),
+                &mut cache,
+            ),
+            Err(e) => Err(e),
+        };
+        let light = light.map(|v| LightInput::from_channels(v.r, v.g, v.b));
         if let Err(e) = &light {
             error!("avatar {entity}: lighting: {e}");
         }
@@ -342,7 +428,9 @@ impl Plugin for AvatarLightingPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(
             PostUpdate,
-            update_lighting.before(crate::decode::DecodeSystems),
+            update_lighting
+                .after(TransformSystems::Propagate)
+                .before(crate::decode::DecodeSystems),
         );
     }
 }

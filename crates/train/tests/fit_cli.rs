@@ -8,35 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::Output;
 
-use common::{bin, make_dataset, tmp};
-
-fn run(args: &[&str]) -> Output {
-    // One thread: flex's multi-threaded kernels may sum in a different order
-    // from run to run (the logged Laplacian value then differs in its last
-    // bits between any two runs, resumed or not); the resume guarantee is
-    // about the trainer's state and draws, which this isolates.
-    bin()
-        .env("RAYON_NUM_THREADS", "1")
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "travatar-train {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn err(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(!out.status.success(), "travatar-train {args:?} succeeded");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{err, make_dataset, ok, tmp};
 
 fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> Output {
     let it = iters.to_string();
@@ -91,6 +63,8 @@ fn a_short_fit_lowers_the_loss_and_eval_reports_every_split() {
             "150",
             "--checkpoint-every",
             "50",
+            "--warmup",
+            "20",
         ],
     );
     eprintln!("150 tiny iterations: {:.1} s", t.elapsed().as_secs_f64());
@@ -347,4 +321,28 @@ fn mismatched_datasets_and_bad_input_are_refused() {
         let h = ok(&[sub, "--help"]);
         assert!(String::from_utf8_lossy(&h.stdout).contains("--data"));
     }
+}
+
+#[test]
+fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_ts_is_refused() {
+    let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
+    let out = tmp("run-lcl");
+    fit(&data, &out, 3, &["--variant", "nl-lcl", "--preview-every", "0"]);
+    let rows = csv_rows(&out);
+    let lcl = column(&rows, "lcl");
+    assert_eq!(lcl.len(), 3);
+    assert!(lcl.iter().all(|v| v.is_finite() && *v > 0.0), "{lcl:?}");
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        tmp("run-ts").to_str().unwrap(),
+        "--variant",
+        "nl-ts",
+        "--quiet",
+    ]);
+    assert!(e.contains("nl-ts is not implemented"), "{e}");
 }
