@@ -6,9 +6,20 @@
 //! The drive is the neutral code, an explicit code, an entry of the
 //! package's expression bank, or blendshape weights run through the
 //! package's expression MLP (`expression.onnx`, blendshape weights -> `z`,
-//! a few microseconds: run in place). Live Link sources
-//! ([`travatar_core::drive`]) plug in by setting [`AvatarDrive::Blendshapes`]
-//! in the package's blendshape order.
+//! one ONNX Runtime session per loaded package, [`AvatarModel::expression`];
+//! a few microseconds: run in place, in [`resolve_drive`], once per change of
+//! the drive). An avatar whose drive cannot be resolved (no expression model
+//! in the package, a code of the wrong length, ...) reports an error once
+//! and is not decoded; the app keeps running.
+//!
+//! Sources that write the drive every frame (a recorded Live Link Face
+//! clip, the app's live UDP stream, a webcam) are in [`livelink`] (and
+//! `webcam`, behind the `webcam` feature): they set
+//! [`AvatarDrive::Blendshapes`] in the package's blendshape order.
+
+pub mod livelink;
+#[cfg(feature = "webcam")]
+pub mod webcam;
 
 use crate::asset::AvatarModel;
 use crate::lighting::AvatarLighting;
@@ -34,8 +45,9 @@ pub enum AvatarDrive {
     /// An entry of the package's expression bank.
     Bank(BankEntry),
     /// Blendshape weights in the package's `expression.blendshapes` order
-    /// (ARKit names where the capture used them), run through
-    /// `expression.onnx`.
+    /// (ARKit's names for Live Link; [`livelink::package_weights`] maps
+    /// ARKit weights to it, a channel the source lacks being 0), run
+    /// through `expression.onnx`.
     Blendshapes(Vec<f32>),
 }
 
@@ -113,8 +125,16 @@ pub fn resolve(drive: &AvatarDrive, model: &AvatarModel) -> Result<Vec<f32>, Str
                 )
             }),
         AvatarDrive::Blendshapes(w) => match &model.expression {
-            None => Err("blendshape drive: the package has no expression.onnx".into()),
+            None => Err(
+                "blendshape drive: the package has no expression model (expression.onnx; \
+                 `travatar-train expression` adds one to a run before export): drive it with \
+                 an expression code or a bank entry instead"
+                    .into(),
+            ),
             Some(Err(why)) => Err(format!("blendshape drive: {why}")),
+            Some(Ok(_)) if w.iter().any(|v| !v.is_finite()) => {
+                Err("blendshape drive: the weights are not finite".into())
+            }
             Some(Ok(e)) => e.run(w).map_err(|m| format!("blendshape drive: {m}")),
         },
     }
@@ -144,20 +164,26 @@ pub fn resolve_drive(
             continue;
         };
         let code = resolve(&avatar.drive, model);
-        if let Err(e) = &code {
-            error!("avatar {entity}: {e}");
-        }
         if current.map(|c| &c.0) != Some(&code) {
+            // Logged when it appears, not again while it stays the same.
+            if let Err(e) = &code {
+                error!("avatar {entity}: {e}");
+            }
             commands.entity(entity).insert(ExpressionInput(code));
         }
     }
 }
+
+/// The system set of [`resolve_drive`] (in `PreUpdate`): drive sources
+/// that write [`Avatar::drive`] run before it.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ResolveDriveSystems;
 
 /// Turns drives into expression codes ([`resolve_drive`], in `PreUpdate`).
 pub struct AvatarDrivePlugin;
 
 impl Plugin for AvatarDrivePlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(PreUpdate, resolve_drive);
+        app.add_systems(PreUpdate, resolve_drive.in_set(ResolveDriveSystems));
     }
 }
