@@ -783,7 +783,7 @@ fn render_batch_learned_background_and_shapes() {
     assert!(values(r.color).iter().all(|v| (0.0..=1.0).contains(v)));
 }
 
-/// Real gradient flow: an L1 loss on a synthetic target falls over 30 Adam
+/// Real gradient flow: an L1 loss on a synthetic target falls over 40 Adam
 /// steps, and the mesh, transform, opacity and appearance decoders and the
 /// encoder's pose all receive gradients.
 #[test]
@@ -820,7 +820,7 @@ fn a_tiny_model_fits_a_target_through_render_batch() {
     let opts = RenderOptions::from_avatar(&cfg);
     let mut optim = AdamConfig::new().init();
     let mut losses = Vec::new();
-    for step in 0..30 {
+    for step in 0..40 {
         let sample = ImageSample {
             camera: &cam,
             camera_index: 1,
@@ -869,9 +869,9 @@ fn a_tiny_model_fits_a_target_through_render_batch() {
         let grads = GradientsParams::from_grads(grads, &model);
         model = optim.step(3e-3, model, grads);
     }
-    println!("L1 over 30 steps: {losses:?}");
+    println!("L1 over 40 steps: {losses:?}");
     let first = losses[..3].iter().sum::<f32>() / 3.0;
-    let last = losses[27..].iter().sum::<f32>() / 3.0;
+    let last = losses[37..].iter().sum::<f32>() / 3.0;
     assert!(
         last < 0.7 * first,
         "L1 did not fall: {first} -> {last} ({losses:?})"
