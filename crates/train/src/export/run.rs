@@ -57,14 +57,21 @@ pub fn encode_frame(
         .map_err(|e| anyhow::anyhow!("reading the expression code: {e:?}"))
 }
 
-/// Total training seconds recorded in the run's `timing.csv` (0 without it).
-fn train_seconds(run: &Path) -> f64 {
+/// Training seconds recorded in the run's `timing.csv` for the iterations
+/// before `iterations` (the checkpoint's; an interrupted run may have logged
+/// a few more), 0 without the file.
+fn train_seconds(run: &Path, iterations: u64) -> f64 {
     let Ok(text) = std::fs::read_to_string(run.join(files::TIMING)) else {
         return 0.0;
     };
     text.lines()
         .skip(1)
-        .filter_map(|l| l.split(',').nth(1)?.parse::<f64>().ok())
+        .filter_map(|l| {
+            let mut f = l.split(',');
+            let it: u64 = f.next()?.parse().ok()?;
+            let s: f64 = f.next()?.parse().ok()?;
+            (it < iterations).then_some(s)
+        })
         .sum()
 }
 
@@ -111,7 +118,7 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         provenance: Provenance {
             dataset: data.display().to_string(),
             iterations: ckpt.meta.iteration,
-            train_seconds: train_seconds(&opts.run),
+            train_seconds: train_seconds(&opts.run, ckpt.meta.iteration),
             notes: format!(
                 "run {} (preset {}, variant {}, seed {})",
                 opts.run.display(),
