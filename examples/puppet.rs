@@ -20,25 +20,23 @@
 //! when the frame starts (the drive is held while it decodes and renders).
 
 mod common;
+#[path = "common/sky.rs"]
+mod sky;
 
-use bevy::camera::RenderTarget;
 use bevy::light::Skybox;
 use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use travatar::core::drive::{CsvClip, CsvOptions, DEFAULT_PORT};
-use travatar::core::envmap::EnvMap;
 use travatar::drive::livelink::{LiveLinkDriveSystems, LiveLinkUdpState, log_clip_warnings};
-use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
-use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
-use travatar::lighting::{LightingCache, light_vector};
+use travatar::headless::{CaptureSink, capture_target, headless_app};
+use travatar::lighting::LightingCache;
 use travatar::{
-    Avatar, AvatarCamera, AvatarLighting, AvatarModel, LightSource, LiveLinkClip, LiveLinkCsvDrive,
+    Avatar, AvatarLighting, AvatarModel, LightSource, LiveLinkClip, LiveLinkCsvDrive,
     LiveLinkUdpDrive,
 };
 
-const CUBE_SIZE: usize = 128;
 const NAME: &str = "puppet";
 const USAGE: &str = " [--csv FILE | --udp PORT] [--env MAP.exr]";
 
@@ -61,16 +59,11 @@ pub struct PuppetArgs {
     pub env: PathBuf,
 }
 
-/// The repository root (where `assets/` is).
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 impl PuppetArgs {
     /// Parses `args` (without the program name).
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<PuppetArgs, String> {
-        let mut source = Source::Csv(root().join("assets/clips/synthetic.csv"));
-        let mut env = root().join("assets/env/studio.exr");
+        let mut source = Source::Csv(sky::root().join("assets/clips/synthetic.csv"));
+        let mut env = sky::root().join("assets/env/studio.exr");
         let mut rest = Vec::new();
         let mut it = args.into_iter();
         while let Some(arg) = it.next() {
@@ -104,10 +97,9 @@ struct Environment {
 }
 
 fn load_environment(path: &Path, images: &mut Assets<Image>) -> Result<Environment, String> {
-    let (map, _) = EnvMap::load(path).map_err(|e| e.to_string())?;
     Ok(Environment {
         file: path.to_path_buf(),
-        cube: images.add(equirect_to_cube(&map, CUBE_SIZE)),
+        cube: sky::load_cube(path, images)?,
         gain: None,
     })
 }
@@ -127,26 +119,10 @@ fn sync_skybox(
     if env.gain.is_none()
         && let Some(model) = models.get(&avatar.model)
     {
-        let raw = AvatarLighting {
-            auto_exposure: false,
-            exposure_ev: 0.0,
-            ..AvatarLighting::new(LightSource::EquirectFile(env.file.clone()))
-        };
-        env.gain = light_vector(&raw, model, None, &mut cache)
-            .ok()
-            .map(|l| auto_exposure_gain(&l, model.manifest.light_scale.mean_sum));
+        env.gain = sky::map_gain(&env.file, model, &mut cache);
     }
-    let auto = if lighting.auto_exposure {
-        env.gain.unwrap_or(1.0)
-    } else {
-        1.0
-    };
-    for (mut sky, exposure) in &mut cameras {
-        let image = Some(env.cube.clone());
-        if sky.image != image {
-            sky.image = image;
-        }
-        sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
+    for (mut skybox, exposure) in &mut cameras {
+        sky::show(&mut skybox, &env.cube, exposure, env.gain, lighting);
     }
 }
 
@@ -180,28 +156,7 @@ fn spawn_scene(
             avatar.insert(LiveLinkUdpDrive::new(*port));
         }
     }
-    let orbit = Orbit {
-        yaw: 0.0,
-        pitch: 0.0,
-        distance: 1.0,
-        target: Vec3::ZERO,
-    };
-    let mut camera = world.spawn((
-        Camera3d::default(),
-        bevy::camera::Exposure::default(),
-        // TonyMcMapFace (the default) needs the `tonemapping_luts` feature.
-        bevy::core_pipeline::tonemapping::Tonemapping::AcesFitted,
-        Skybox::default(),
-        AvatarCamera,
-        orbit,
-        orbit.transform(),
-    ));
-    if let Some((image, sink)) = target {
-        camera.insert((
-            RenderTarget::Image(image.clone().into()),
-            CaptureImage { image, sink },
-        ));
-    }
+    sky::spawn_camera(world, target);
     Ok(())
 }
 

@@ -16,21 +16,19 @@
 //! `DIR/relight_0000.png`, ... (default `target/relight`).
 
 mod common;
+#[path = "common/sky.rs"]
+mod sky;
 
-use bevy::camera::RenderTarget;
 use bevy::light::Skybox;
 use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use travatar::core::envmap::EnvMap;
-use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
-use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
-use travatar::lighting::{LightingCache, light_vector};
-use travatar::{Avatar, AvatarCamera, AvatarLighting, AvatarModel, LightSource};
+use travatar::headless::{CaptureSink, capture_target, headless_app};
+use travatar::lighting::LightingCache;
+use travatar::{Avatar, AvatarLighting, AvatarModel, LightSource};
 
 const MAPS: [&str; 3] = ["studio", "sunset", "forest"];
-const CUBE_SIZE: usize = 128;
 
 /// The maps, as skybox cubemaps, and which one is shown.
 #[derive(Resource)]
@@ -44,18 +42,12 @@ struct Environments {
     rotation_deg: f32,
 }
 
-/// The repository root (where `assets/env/` is).
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn load_environments(images: &mut Assets<Image>) -> Result<Environments, String> {
     let mut files = Vec::new();
     let mut cubes = Vec::new();
     for name in MAPS {
-        let path = root().join(format!("assets/env/{name}.exr"));
-        let (map, _) = EnvMap::load(&path).map_err(|e| e.to_string())?;
-        cubes.push(images.add(equirect_to_cube(&map, CUBE_SIZE)));
+        let path = sky::root().join(format!("assets/env/{name}.exr"));
+        cubes.push(sky::load_cube(&path, images)?);
         files.push(path);
     }
     Ok(Environments {
@@ -83,28 +75,18 @@ fn sync_skybox(
     if envs.gains[k].is_none()
         && let Some(model) = models.get(&avatar.model)
     {
-        let raw = AvatarLighting {
-            auto_exposure: false,
-            exposure_ev: 0.0,
-            ..AvatarLighting::new(LightSource::EquirectFile(envs.files[k].clone()))
-        };
-        envs.gains[k] = light_vector(&raw, model, None, &mut cache)
-            .ok()
-            .map(|l| auto_exposure_gain(&l, model.manifest.light_scale.mean_sum));
+        envs.gains[k] = sky::map_gain(&envs.files[k], model, &mut cache);
     }
-    let auto = if lighting.auto_exposure {
-        envs.gains[k].unwrap_or(1.0)
-    } else {
-        1.0
-    };
-    for (mut sky, exposure, orbit, mut transform) in &mut cameras {
-        let image = Some(envs.cubes[k].clone());
-        if sky.image != image {
-            sky.image = image;
-        }
-        sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
+    for (mut skybox, exposure, orbit, mut transform) in &mut cameras {
+        sky::show(
+            &mut skybox,
+            &envs.cubes[k],
+            exposure,
+            envs.gains[k],
+            lighting,
+        );
         // The avatar's lighting follows the skybox's turn.
-        sky.rotation = Quat::from_rotation_y(envs.rotation_deg.to_radians());
+        skybox.rotation = Quat::from_rotation_y(envs.rotation_deg.to_radians());
         *transform = orbit.transform();
     }
 }
@@ -153,28 +135,7 @@ fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>,
         Avatar::new(model),
         AvatarLighting::new(LightSource::CameraEnvironment),
     ));
-    let orbit = Orbit {
-        yaw: 0.0,
-        pitch: 0.0,
-        distance: 1.0,
-        target: Vec3::ZERO,
-    };
-    let mut camera = world.spawn((
-        Camera3d::default(),
-        bevy::camera::Exposure::default(),
-        // TonyMcMapFace (the default) needs the `tonemapping_luts` feature.
-        bevy::core_pipeline::tonemapping::Tonemapping::AcesFitted,
-        Skybox::default(),
-        AvatarCamera,
-        orbit,
-        orbit.transform(),
-    ));
-    if let Some((image, sink)) = target {
-        camera.insert((
-            RenderTarget::Image(image.clone().into()),
-            CaptureImage { image, sink },
-        ));
-    }
+    sky::spawn_camera(world, target);
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,88 @@
+//! What `relight` and `puppet` share: environment maps as skybox cubemaps
+//! with the avatar's exposure, and the orbit camera that shows them.
+
+use super::Orbit;
+use bevy::camera::{Exposure, RenderTarget};
+use bevy::light::Skybox;
+use bevy::prelude::*;
+use std::path::{Path, PathBuf};
+use travatar::core::envmap::EnvMap;
+use travatar::headless::{CaptureImage, CaptureSink};
+use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
+use travatar::lighting::{LightingCache, light_vector};
+use travatar::{AvatarCamera, AvatarLighting, AvatarModel, LightSource};
+
+/// Side of the skybox cubemaps, pixels.
+const CUBE_SIZE: usize = 128;
+
+/// The repository root (where `assets/` is).
+pub fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The map at `path` as a skybox cubemap.
+pub fn load_cube(path: &Path, images: &mut Assets<Image>) -> Result<Handle<Image>, String> {
+    let (map, _) = EnvMap::load(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(images.add(equirect_to_cube(&map, CUBE_SIZE)))
+}
+
+/// The automatic-exposure gain the map at `file` gets for `model` (what
+/// the avatar's lighting applies), so the sky can be shown the same way.
+pub fn map_gain(file: &Path, model: &AvatarModel, cache: &mut LightingCache) -> Option<f32> {
+    let raw = AvatarLighting {
+        auto_exposure: false,
+        exposure_ev: 0.0,
+        ..AvatarLighting::new(LightSource::EquirectFile(PathBuf::from(file)))
+    };
+    light_vector(&raw, model, None, cache)
+        .ok()
+        .map(|l| auto_exposure_gain(&l, model.manifest.light_scale.mean_sum))
+}
+
+/// Shows `cube` in `sky` with the avatar's exposure, in the radiance units
+/// the marcher writes (so sky and avatar agree); `gain` is [`map_gain`].
+pub fn show(
+    sky: &mut Skybox,
+    cube: &Handle<Image>,
+    exposure: &Exposure,
+    gain: Option<f32>,
+    lighting: &AvatarLighting,
+) {
+    let image = Some(cube.clone());
+    if sky.image != image {
+        sky.image = image;
+    }
+    let auto = if lighting.auto_exposure {
+        gain.unwrap_or(1.0)
+    } else {
+        1.0
+    };
+    sky.brightness = 1.2 * exposure.ev100.exp2() * auto * lighting.exposure_ev.exp2();
+}
+
+/// Spawns the orbit camera with an (empty) skybox, rendering into `target`
+/// when headless.
+pub fn spawn_camera(world: &mut World, target: Option<(Handle<Image>, CaptureSink)>) {
+    let orbit = Orbit {
+        yaw: 0.0,
+        pitch: 0.0,
+        distance: 1.0,
+        target: Vec3::ZERO,
+    };
+    let mut camera = world.spawn((
+        Camera3d::default(),
+        Exposure::default(),
+        // TonyMcMapFace (the default) needs the `tonemapping_luts` feature.
+        bevy::core_pipeline::tonemapping::Tonemapping::AcesFitted,
+        Skybox::default(),
+        AvatarCamera,
+        orbit,
+        orbit.transform(),
+    ));
+    if let Some((image, sink)) = target {
+        camera.insert((
+            RenderTarget::Image(image.clone().into()),
+            CaptureImage { image, sink },
+        ));
+    }
+}
