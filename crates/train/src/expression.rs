@@ -26,11 +26,10 @@ use serde::Serialize;
 use travatar_core::dataset::Dataset;
 use travatar_core::drive::arkit::NAMES;
 
-use crate::checkpoint::Checkpoint;
 use crate::export::run::encode_frame;
 use crate::export::{ExpressionExport, Mlp};
 use crate::loss::tensor_file::{TensorEntry, read_tensor_file, write_tensor_file};
-use crate::run::{RunInfo, files};
+use crate::train::{FittedRun, open_fitted};
 
 /// File of the fitted network in a run folder.
 pub const WEIGHTS_FILE: &str = "expression.safetensors";
@@ -230,20 +229,11 @@ fn mse(a: &[f32], b: &[f32]) -> f64 {
 
 /// Runs `travatar-train expression`.
 pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
-    let info = RunInfo::load(&opts.run)?;
-    let ds = Dataset::open(&opts.data)
-        .with_context(|| format!("opening the dataset {}", opts.data.display()))?;
-    crate::train::data::check_matches(
-        &info.config,
-        &info.fingerprint.cameras,
-        &ds,
-        &format!("the run in {}", opts.run.display()),
-    )?;
+    let FittedRun {
+        info, ds, model, ..
+    } = open_fitted(&opts.run, Some(&opts.data))?;
     let (rows, matched) = arkit_rows(&ds)?;
-    let path = opts.run.join(files::CHECKPOINT);
-    let ckpt = Checkpoint::load(&path)?;
     let plain = Device::flex();
-    let (model, _) = crate::train::load_checkpoint(&ckpt, &info, &plain, &path)?;
     let frames: Vec<_> = ds
         .frames()
         .iter()

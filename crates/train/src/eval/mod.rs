@@ -330,21 +330,13 @@ pub struct EvalOptions {
 /// (`novel_view`, `train_view`, `relight`, `relight:<env>`), each with
 /// mae, psnr, ssim, frames, images and cameras.
 pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
-    use crate::checkpoint::Checkpoint;
-    use crate::run::{RunInfo, files};
-    let info = RunInfo::load(&opts.run)?;
-    let ds = Dataset::open(&opts.data)
-        .with_context(|| format!("opening the dataset {}", opts.data.display()))?;
-    crate::train::data::check_matches(
-        &info.config,
-        &info.fingerprint.cameras,
-        &ds,
-        &format!("the run in {}", opts.run.display()),
-    )?;
-    let path = opts.run.join(files::CHECKPOINT);
-    let ckpt = Checkpoint::load(&path)?;
-    let device = Device::flex();
-    let (model, _) = crate::train::load_checkpoint(&ckpt, &info, &device, &path)?;
+    use crate::run::files;
+    let crate::train::FittedRun {
+        info,
+        ds,
+        model,
+        iteration,
+    } = crate::train::open_fitted(&opts.run, Some(&opts.data))?;
     let template = travatar_core::mesh::load_gltf(&opts.run.join(files::TEMPLATE))?;
     let layout = PrimitiveLayout::new(&template, info.config.prim_grid())?;
     let r = Renderer {
@@ -452,7 +444,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
     let mut top = serde_json::Map::new();
     top.insert("run".into(), opts.run.display().to_string().into());
     top.insert("dataset".into(), opts.data.display().to_string().into());
-    top.insert("iteration".into(), ckpt.meta.iteration.into());
+    top.insert("iteration".into(), iteration.into());
     top.insert("splits".into(), serde_json::Value::Object(out));
     Ok(serde_json::Value::Object(top))
 }

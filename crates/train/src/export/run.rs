@@ -17,11 +17,11 @@ use travatar_core::package::{ExpressionCode, LightScale, Lights, Package, Proven
 use travatar_core::primitives::PrimitiveLayout;
 
 use super::{ExportSpec, export_package};
-use crate::checkpoint::Checkpoint;
 use crate::eval::spread;
 use crate::model::AvatarModel;
 use crate::run::{RunInfo, files};
 use crate::train::data::encoder_views;
+use crate::train::{FittedRun, open_fitted};
 
 /// Options of `travatar-train export`.
 #[derive(Clone, Debug)]
@@ -77,20 +77,12 @@ fn train_seconds(run: &Path, iterations: u64) -> f64 {
 
 /// Runs `travatar-train export`; returns the package written.
 pub fn export_run(opts: &ExportOptions) -> Result<Package> {
-    let info = RunInfo::load(&opts.run)?;
-    let data = opts.data.clone().unwrap_or_else(|| info.dataset.clone());
-    let ds =
-        Dataset::open(&data).with_context(|| format!("opening the dataset {}", data.display()))?;
-    crate::train::data::check_matches(
-        &info.config,
-        &info.fingerprint.cameras,
-        &ds,
-        &format!("the run in {}", opts.run.display()),
-    )?;
-    let path = opts.run.join(files::CHECKPOINT);
-    let ckpt = Checkpoint::load(&path)?;
-    let device = Device::flex();
-    let (model, _) = crate::train::load_checkpoint(&ckpt, &info, &device, &path)?;
+    let FittedRun {
+        info,
+        ds,
+        model,
+        iteration,
+    } = open_fitted(&opts.run, opts.data.as_deref())?;
     let placed = travatar_core::mesh::load_gltf(&opts.run.join(files::TEMPLATE))?;
     let origin = glam::DVec3::from(info.template.origin).as_vec3();
     let mut template = placed.clone();
@@ -98,7 +90,7 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
     let layout = PrimitiveLayout::new(&template, info.config.prim_grid())?;
     let frames = ds.frames();
     if frames.is_empty() {
-        bail!("dataset {}: no frames", data.display());
+        bail!("dataset {}: no frames", ds.dir().display());
     }
     let light_scale = LightScale::from_light_vectors(frames.iter().map(|f| &f.light[..]))
         .context("the dataset's frames have no light vectors")?;
@@ -108,7 +100,8 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         let z = encode_frame(&model, &info, &ds, f.index, false)?;
         bank.push(ExpressionCode::new(&f.segment, f.index, z));
     }
-    let expression = crate::expression::ExpressionRecord::load_if_present(&opts.run, &device)?;
+    let expression =
+        crate::expression::ExpressionRecord::load_if_present(&opts.run, &model.template.device())?;
     let spec = ExportSpec {
         config: &info.config,
         layout: &layout,
@@ -116,9 +109,9 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         lights: Lights::from_rig(ds.rig()),
         light_scale,
         provenance: Provenance {
-            dataset: data.display().to_string(),
-            iterations: ckpt.meta.iteration,
-            train_seconds: train_seconds(&opts.run, ckpt.meta.iteration),
+            dataset: ds.dir().display().to_string(),
+            iterations: iteration,
+            train_seconds: train_seconds(&opts.run, iteration),
             notes: format!(
                 "run {} (preset {}, variant {}, seed {})",
                 opts.run.display(),

@@ -23,7 +23,7 @@ pub mod objective;
 pub mod preview;
 pub mod sampler;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -273,6 +273,42 @@ pub struct RunState {
     pub optim: ModuleOptimizer,
     /// Iterations completed.
     pub iteration: u64,
+}
+
+/// A fitted run opened for inference (`eval`, `expression`, `export`).
+pub struct FittedRun {
+    /// run.json.
+    pub info: RunInfo,
+    /// The dataset, checked against the run's config and cameras.
+    pub ds: Dataset,
+    /// The model of the checkpoint, on the flex CPU device.
+    pub model: AvatarModel,
+    /// Iterations the checkpoint had done.
+    pub iteration: u64,
+}
+
+/// Opens the run in `run` with the dataset `data` (default: the run's),
+/// refusing a dataset that does not match and a broken checkpoint.
+pub fn open_fitted(run: &Path, data: Option<&Path>) -> Result<FittedRun> {
+    let info = RunInfo::load(run)?;
+    let data = data.map_or_else(|| info.dataset.clone(), Path::to_path_buf);
+    let ds =
+        Dataset::open(&data).with_context(|| format!("opening the dataset {}", data.display()))?;
+    data::check_matches(
+        &info.config,
+        &info.fingerprint.cameras,
+        &ds,
+        &format!("the run in {}", run.display()),
+    )?;
+    let path = run.join(files::CHECKPOINT);
+    let ckpt = Checkpoint::load(&path)?;
+    let (model, _) = load_checkpoint(&ckpt, &info, &Device::flex(), &path)?;
+    Ok(FittedRun {
+        info,
+        ds,
+        model,
+        iteration: ckpt.meta.iteration,
+    })
 }
 
 /// Loads a checkpoint into a freshly built model and optimizer.
