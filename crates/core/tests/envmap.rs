@@ -366,7 +366,21 @@ fn assets() -> PathBuf {
 /// sample pixels all as recorded in its stats JSON.
 #[test]
 fn shipped_maps_match_their_conversion() {
-    for name in ["studio", "sunset", "forest"] {
+    let train = [
+        "apartment",
+        "city",
+        "dawn",
+        "lobby",
+        "night",
+        "park",
+        "warehouse",
+        "workshop",
+    ];
+    let maps = ["studio", "sunset", "forest"]
+        .iter()
+        .map(|n| n.to_string())
+        .chain(train.iter().map(|n| format!("train/{n}")));
+    for name in maps {
         let stats: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(assets().join(format!("{name}.stats.json"))).unwrap(),
         )

@@ -4,7 +4,8 @@
 
 use anyhow::Context;
 use std::path::PathBuf;
-use travatar_capture::synth::{self, Options, Preset, SynthConfig, preset::default_env_dir};
+use travatar_capture::synth::preset::{TrainLight, default_env_dir, default_train_env_dir};
+use travatar_capture::synth::{self, Options, Preset, SynthConfig};
 
 /// Arguments of `travatar-capture synth`.
 #[derive(clap::Args)]
@@ -26,6 +27,16 @@ pub struct SynthArgs {
     /// Folder with studio.exr, sunset.exr and forest.exr for the test frames.
     #[arg(long, value_name = "DIR")]
     pub env_dir: Option<PathBuf>,
+    /// How the training frames are lit: `groups` (the paper's group-light
+    /// patterns) or `env` (the stage playing back environment maps from
+    /// --train-env-dir, grey and clipped at full power: the NL + ENV
+    /// baseline's data). Test frames are the same either way.
+    #[arg(long, value_name = "KIND", default_value = "groups", value_parser = ["groups", "env"])]
+    pub train_light: String,
+    /// Maps for `--train-light env` (default: the shipped assets/env/train,
+    /// which holds none of the test maps).
+    #[arg(long, value_name = "DIR")]
+    pub train_env_dir: Option<PathBuf>,
     /// Also write an sRGB contact sheet (one frame from every camera, then
     /// the front camera under each environment map) to this PNG.
     #[arg(long, value_name = "PNG")]
@@ -45,6 +56,20 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     if let Some(n) = args.frames {
         anyhow::ensure!(n > 0, "--frames must be at least 1");
         config.frames = n;
+    }
+    match args.train_light.as_str() {
+        "env" => {
+            config.train_light = TrainLight::Env {
+                dir: args
+                    .train_env_dir
+                    .clone()
+                    .unwrap_or_else(default_train_env_dir),
+            }
+        }
+        _ => anyhow::ensure!(
+            args.train_env_dir.is_none(),
+            "--train-env-dir needs --train-light env"
+        ),
     }
     let options = Options {
         progress: !args.quiet,

@@ -1,12 +1,12 @@
 //! A whole synthetic capture, written as a dataset v1 folder through
 //! [`DatasetWriter`]: the schedule a stage would play (the core
-//! [`Planner`]), the performance, gains, every camera's image and
+//! [`Planner`]) or environment playback ([`TrainLight`]), the performance, gains, every camera's image and
 //! background plate per frame, ground truth (blendshapes, head poses, the
 //! template) and held-out test frames under environment maps.
 
 use super::blendshapes::NAMES;
-use super::performance::{Act, performance, test_expressions};
-use super::preset::SynthConfig;
+use super::performance::{Act, Rng, performance, test_expressions};
+use super::preset::{SynthConfig, TrainLight};
 use super::preview;
 use super::stage::{Shot, Stage, white};
 use anyhow::{Context, Result};
@@ -20,7 +20,8 @@ use travatar_core::dataset::{
     Backgrounds, Blendshapes, DatasetMeta, DatasetWriter, FrameRecord, Lighting, RgbLight,
     TestFrameRecord,
 };
-use travatar_core::envmap::{CellMode, CellTable, EnvMap, LightVector};
+use travatar_core::envmap::bank::YAWS;
+use travatar_core::envmap::{CellMode, CellTable, EnvLightBank, EnvMap, LightVector};
 use travatar_core::pattern::{CAPTURE_FPS, Frame, Neighbours, PlanParams, plan_schedule};
 
 /// The brightest sampled value of a camera maps to this fraction of full
@@ -94,6 +95,53 @@ fn env_light(stage: &Stage, path: &Path, total: f32) -> Result<(LightVector, f32
     ))
 }
 
+/// The training frames' light vectors and the provenance note on them.
+struct TrainLights {
+    lights: Vec<Vec<f32>>,
+    note: String,
+}
+
+/// The light of every training frame: the group patterns of `schedule`,
+/// or for [`TrainLight::Env`] a map of the bank per frame (drawn with the
+/// capture's seed), scaled to `total` and clipped at full power. The
+/// cameras' gains stay those of the group patterns, so the test frames of
+/// both kinds of capture are the same images.
+fn train_lights(
+    config: &SynthConfig,
+    stage: &Stage,
+    schedule: &[Frame],
+    total: f32,
+) -> Result<TrainLights> {
+    let TrainLight::Env { dir } = &config.train_light else {
+        return Ok(TrainLights {
+            lights: schedule.iter().map(|f| f.light.clone()).collect(),
+            note: "training light: the group-light patterns (travatar-capture plan)".into(),
+        });
+    };
+    let bank = EnvLightBank::load_dir(dir, &stage.rig.light_directions(), YAWS)
+        .with_context(|| format!("the training environments in {}", dir.display()))?;
+    let mut rng = Rng::new(config.seed, 0xe17);
+    let (mut kept, mut all) = (0.0f64, 0.0f64);
+    let lights = schedule
+        .iter()
+        .map(|_| {
+            let l = bank.scaled(rng.below(bank.len()), total);
+            all += l.iter().map(|&v| v as f64).sum::<f64>();
+            let l: Vec<f32> = l.into_iter().map(|v| v.min(1.0)).collect();
+            kept += l.iter().map(|&v| v as f64).sum::<f64>();
+            l
+        })
+        .collect();
+    Ok(TrainLights {
+        lights,
+        note: format!(
+            "training light: the stage playing back environment maps ({}; each at {YAWS} yaws, one drawn per frame), grey luminance of the cell means scaled to a group frame's total {total:.3} and clipped at a unit's full power 1.0 ({:.1}% of the light lost to clipping); camera gains from the group patterns",
+            bank.maps().join(", "),
+            100.0 * (1.0 - kept / all.max(1e-12))
+        ),
+    })
+}
+
 /// The brightest sample of each camera over `shots`.
 fn brightest(shots: &[Shot], n_cameras: usize) -> Vec<f32> {
     (0..n_cameras)
@@ -137,6 +185,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
     let acts = performance(config.frames, CAPTURE_FPS, config.seed);
     let tests = test_expressions(config.test_expressions, &acts, config.seed);
     let group_total: f32 = schedule[0].light.iter().sum();
+    let train = train_lights(config, &stage, &schedule, group_total)?;
     let mut envs = Vec::new();
     for (name, path) in &config.env_maps {
         let (lv, s) = env_light(&stage, path, group_total)?;
@@ -193,9 +242,13 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
     meta.lighting = Lighting::Varying;
     meta.backgrounds = Backgrounds::PerFrame;
     meta.provenance.created_by = concat!("travatar-capture ", env!("CARGO_PKG_VERSION")).into();
+    let env_flag = match &config.train_light {
+        TrainLight::Groups => String::new(),
+        TrainLight::Env { .. } => " --train-light env".into(),
+    };
     meta.provenance.origin = Some(
         format!(
-            "travatar-capture synth --preset {:?} --seed {}",
+            "travatar-capture synth --preset {:?} --seed {}{env_flag}",
             config.preset, config.seed
         )
         .to_lowercase(),
@@ -223,6 +276,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
         ),
         "background: a grey diffuse wall (sphere of radius 1700 mm) lit by the lights, per frame".into(),
     ];
+    meta.provenance.notes.push(train.note.clone());
     let mut writer = DatasetWriter::create(out, &stage.rig, meta)?;
     writer.write_template(&stage.template)?;
     for (i, (f, a)) in schedule.iter().zip(&acts).enumerate() {
@@ -230,7 +284,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
             index: i as u64,
             time: f.time,
             segment: a.segment.clone(),
-            light: f.light.clone(),
+            light: train.lights[i].clone(),
             head_pose: Some(a.pose.record()),
         })?;
     }
@@ -287,7 +341,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
         .into_par_iter()
         .try_for_each(|i| -> Result<()> {
             let posed = stage.pose(&acts[i].weights, &acts[i].pose);
-            let shot = stage.shoot(&posed, &white(&schedule[i].light));
+            let shot = stage.shoot(&posed, &white(&train.lights[i]));
             count(&shot);
             for (k, cam) in stage.rig.cameras.iter().enumerate() {
                 writer_ref.write_image(&cam.name, i as u64, &shot.images[k])?;
@@ -319,7 +373,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
             .unwrap_or(config.frames / 2)
             .min(config.frames - 1);
         let posed = stage.pose(&acts[i].weights, &acts[i].pose);
-        let shot = stage.shoot(&posed, &white(&schedule[i].light));
+        let shot = stage.shoot(&posed, &white(&train.lights[i]));
         let front = 0;
         let extra: Vec<_> = test_shots
             .iter()

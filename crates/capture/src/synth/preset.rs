@@ -47,8 +47,32 @@ pub struct SynthConfig {
     pub test_expressions: usize,
     /// Environment maps of the test frames (name, file).
     pub env_maps: Vec<(String, PathBuf)>,
+    /// How the training frames are lit.
+    pub train_light: TrainLight,
     /// Seed of everything random (subject detail, performance, light order).
     pub seed: u64,
+}
+
+/// How the training frames of a synthetic capture are lit.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrainLight {
+    /// The paper's group-light patterns (`travatar_core::pattern`).
+    Groups,
+    /// The light stage playing back environment maps (the NL + ENV
+    /// baseline's training data): each frame one map of the folder at one
+    /// of `travatar_core::envmap::bank::YAWS` yaws, grey (a white stage plays luminance), scaled
+    /// to a group frame's total intensity and clipped at a unit's full
+    /// power (1.0), as real hardware clips.
+    Env {
+        /// Folder of `.exr` / `.hdr` maps (none of the test maps).
+        dir: PathBuf,
+    },
+}
+
+/// The folder of the environment maps for [`TrainLight::Env`]
+/// (`assets/env/train`: maps other than the test frames').
+pub fn default_train_env_dir() -> PathBuf {
+    default_env_dir().join("train")
 }
 
 /// The folder of the shipped environment maps (`assets/env` of the
@@ -78,6 +102,7 @@ impl SynthConfig {
             wall_long_side: 64,
             test_expressions: 4,
             env_maps,
+            train_light: TrainLight::Groups,
             seed,
         };
         match preset {

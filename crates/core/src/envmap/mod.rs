@@ -14,6 +14,7 @@
 //! to cells is built once per (map size, rig, rotation, mode) as a
 //! [`CellTable`] and reused, so a conversion is one pass over the pixels.
 
+pub mod bank;
 pub mod cache;
 pub mod cells_png;
 pub mod direction;
@@ -22,6 +23,7 @@ pub mod read;
 pub mod sh;
 pub mod table;
 
+pub use bank::EnvLightBank;
 pub use cache::TableCache;
 pub use read::{EnvMap, LoadReport};
 pub use table::{CellMode, CellTable};
