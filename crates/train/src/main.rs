@@ -55,6 +55,15 @@ enum Command {
         /// ours, or one of the paper's ablation baselines (nl, nl-env, nl-lcl, nl-ts).
         #[arg(long, default_value = "ours", value_parser = ["ours", "nl", "nl-env", "nl-lcl", "nl-ts"])]
         variant: String,
+        /// nl-ts: the first-stage run (a finished --variant ours run on the
+        /// same dataset) whose renders under environment maps the second
+        /// stage learns.
+        #[arg(long, value_name = "RUN")]
+        teacher: Option<PathBuf>,
+        /// nl-ts: environment maps of the second stage (default: the
+        /// shipped assets/env/train, none of them a test map).
+        #[arg(long, value_name = "DIR")]
+        env_dir: Option<PathBuf>,
         /// Seed of initialisation, data order, rays and noise.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -151,6 +160,8 @@ fn run() -> anyhow::Result<i32> {
             warmup,
             resume,
             variant,
+            teacher,
+            env_dir,
             seed,
             checkpoint_every,
             preview_every,
@@ -160,11 +171,6 @@ fn run() -> anyhow::Result<i32> {
             quiet,
         } => {
             let variant = Variant::parse(&variant)?;
-            if matches!(variant, Variant::NlTs) {
-                anyhow::bail!(
-                    "variant nl-ts is not implemented yet (its second training stage on OLAT predictions is missing); use ours, nl, nl-env or nl-lcl"
-                );
-            }
             let stop = Arc::new(AtomicBool::new(false));
             let s = stop.clone();
             ctrlc::set_handler(move || {
@@ -201,6 +207,8 @@ fn run() -> anyhow::Result<i32> {
                 warmup,
                 resume,
                 variant,
+                teacher,
+                env_dir,
                 seed,
                 checkpoint_every,
                 preview_every,

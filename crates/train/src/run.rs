@@ -90,6 +90,9 @@ pub struct RunInfo {
     pub template: TemplateFit,
     /// Program and version.
     pub created_by: String,
+    /// The second stage's teacher and environments (`nl-ts` runs only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub two_stage: Option<crate::train::teacher::TwoStage>,
 }
 
 /// Current version of run.json.

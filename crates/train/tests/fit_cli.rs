@@ -6,27 +6,8 @@
 mod common;
 
 use std::path::Path;
-use std::process::Output;
 
-use common::{err, make_dataset, ok, tmp};
-
-fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> Output {
-    let it = iters.to_string();
-    let mut a = vec![
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        out.to_str().unwrap(),
-        "--iters",
-        &it,
-        "--quiet",
-    ];
-    a.extend_from_slice(extra);
-    ok(&a)
-}
+use common::{err, fit, make_dataset, ok, run, tmp};
 
 fn csv_rows(run: &Path) -> Vec<String> {
     std::fs::read_to_string(run.join("losses.csv"))
@@ -324,7 +305,7 @@ fn mismatched_datasets_and_bad_input_are_refused() {
 }
 
 #[test]
-fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_ts_is_refused() {
+fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_env_warns_on_patterns() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
     let out = tmp("run-lcl");
     fit(
@@ -337,17 +318,132 @@ fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_ts_is_refused() {
     let lcl = column(&rows, "lcl");
     assert_eq!(lcl.len(), 3);
     assert!(lcl.iter().all(|v| v.is_finite() && *v > 0.0), "{lcl:?}");
-    let e = err(&[
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        tmp("run-ts").to_str().unwrap(),
-        "--variant",
-        "nl-ts",
-        "--quiet",
-    ]);
-    assert!(e.contains("nl-ts is not implemented"), "{e}");
+    // nl-env on pattern-lit data trains (it is nl) but says what it needs.
+    let o = fit(
+        &data,
+        &tmp("run-env-on-groups"),
+        1,
+        &["--variant", "nl-env", "--preview-every", "0"],
+    );
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--train-light env"), "{e}");
+}
+
+/// nl-ts learns from a finished `ours` run: the teacher is recorded in
+/// run.json, its targets differ from the captured pixels (the l1 of the
+/// same nl model and draws differs from plain nl's), a resume equals the
+/// uninterrupted run, and a missing, wrong or moved-on teacher is refused.
+#[test]
+fn the_nl_ts_variant_trains_from_its_teacher_and_resumes_exactly() {
+    let data = make_dataset(&tmp("data-ts"), 3, common::N_LIGHTS, false);
+    let d = data.to_str().unwrap();
+    let teacher = tmp("run-ts-teacher");
+    fit(&data, &teacher, 2, &["--preview-every", "0"]);
+    let t = teacher.to_str().unwrap();
+    let base = |out: &Path| {
+        vec![
+            "fit".to_string(),
+            "--data".into(),
+            d.into(),
+            "--preset".into(),
+            "tiny".into(),
+            "--out".into(),
+            out.to_str().unwrap().into(),
+            "--preview-every".into(),
+            "0".into(),
+            "--quiet".into(),
+        ]
+    };
+    let call = |out: &Path, extra: &[&str]| {
+        let mut a = base(out);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        run(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let must = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let full = tmp("run-ts-full");
+    must(call(
+        &full,
+        &["--variant", "nl-ts", "--teacher", t, "--iters", "4"],
+    ));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("run.json")).unwrap()).unwrap();
+    assert_eq!(info["variant"], "nl-ts");
+    assert_eq!(info["two_stage"]["teacher_iteration"], 2);
+    assert!(
+        info["two_stage"]["teacher"]
+            .as_str()
+            .unwrap()
+            .ends_with("run-ts-teacher")
+    );
+    let ts_rows = csv_rows(&full);
+    let l1 = column(&ts_rows, "l1");
+    assert!(l1.iter().all(|v| v.is_finite() && *v > 0.0), "{l1:?}");
+
+    let plain = tmp("run-ts-plain-nl");
+    must(call(&plain, &["--variant", "nl", "--iters", "4"]));
+    assert_ne!(column(&csv_rows(&plain), "l1"), l1);
+
+    let part = tmp("run-ts-part");
+    must(call(
+        &part,
+        &["--variant", "nl-ts", "--teacher", t, "--iters", "2"],
+    ));
+    let e = call(
+        &part,
+        &[
+            "--variant",
+            "nl-ts",
+            "--teacher",
+            t,
+            "--iters",
+            "4",
+            "--resume",
+        ],
+    );
+    assert!(!e.status.success());
+    assert!(String::from_utf8_lossy(&e.stderr).contains("leave them out"));
+    must(call(
+        &part,
+        &["--variant", "nl-ts", "--iters", "4", "--resume"],
+    ));
+    assert_eq!(
+        csv_rows(&part),
+        ts_rows,
+        "the loss rows of a resumed nl-ts run differ from the uninterrupted run's"
+    );
+
+    // Refusals: no teacher, a teacher for another variant, a teacher that
+    // is not an ours run, a teacher that trained on since.
+    let e = String::from_utf8_lossy(&call(&tmp("run-ts-x1"), &["--variant", "nl-ts"]).stderr)
+        .into_owned();
+    assert!(e.contains("--teacher RUN"), "{e}");
+    assert!(!tmp("run-ts-x1").join("run.json").exists());
+    let e = String::from_utf8_lossy(
+        &call(&tmp("run-ts-x2"), &["--variant", "nl", "--teacher", t]).stderr,
+    )
+    .into_owned();
+    assert!(e.contains("nl-ts only"), "{e}");
+    let e = String::from_utf8_lossy(
+        &call(
+            &tmp("run-ts-x3"),
+            &["--variant", "nl-ts", "--teacher", plain.to_str().unwrap()],
+        )
+        .stderr,
+    )
+    .into_owned();
+    assert!(
+        e.contains("variant nl") && e.contains("--variant ours"),
+        "{e}"
+    );
+    assert!(!tmp("run-ts-x3").join("run.json").exists());
+    fit(&data, &teacher, 3, &["--preview-every", "0", "--resume"]);
+    let e = call(&part, &["--variant", "nl-ts", "--iters", "5", "--resume"]);
+    assert!(!e.status.success());
+    let e = String::from_utf8_lossy(&e.stderr).into_owned();
+    assert!(
+        e.contains("iteration 3") && e.contains("iteration 2"),
+        "{e}"
+    );
 }

@@ -22,6 +22,7 @@ pub mod log;
 pub mod objective;
 pub mod preview;
 pub mod sampler;
+pub mod teacher;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -59,7 +60,9 @@ pub enum Variant {
     NlEnv,
     /// NL + LCL: NL with a lighting consistency loss.
     NlLcl,
-    /// NL + TS: NL trained in two stages (OLAT then environment).
+    /// NL + TS: NL trained in two stages: the second on what a first-stage
+    /// OLAT model (a finished `ours` run, [`FitOptions::teacher`])
+    /// renders under environments ([`teacher`]).
     NlTs,
 }
 
@@ -120,6 +123,13 @@ pub struct FitOptions {
     pub warmup: u64,
     /// Continue the run in `out`.
     pub resume: bool,
+    /// `nl-ts` only: the first-stage run (variant `ours`) whose renders
+    /// under environment lighting the second stage learns (new runs; a
+    /// resume uses the run's).
+    pub teacher: Option<PathBuf>,
+    /// `nl-ts` only: the environment maps of the second stage (default
+    /// [`teacher::default_env_dir`]).
+    pub env_dir: Option<PathBuf>,
     /// Model variant.
     pub variant: Variant,
     /// Seed of everything random.
@@ -273,6 +283,8 @@ pub struct RunState {
     pub optim: ModuleOptimizer,
     /// Iterations completed.
     pub iteration: u64,
+    /// The `nl-ts` first stage.
+    pub teacher: Option<teacher::Teacher>,
 }
 
 /// A fitted run opened for inference (`eval`, `expression`, `export`).
@@ -452,7 +464,9 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
         encoder_cameras: encoder,
         template: placed.fit.clone(),
         created_by: CREATED_BY.into(),
+        two_stage: None,
     };
+    let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
     device.seed(opts.seed);
     let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
@@ -466,7 +480,39 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
         model,
         optim: AdamConfig::new().init(),
         iteration: 0,
+        teacher,
     })
+}
+
+/// A new run's `nl-ts` second stage: its teacher opened and checked
+/// against the run and recorded in `info` (before anything is written, so
+/// a bad teacher leaves no half-made run). Refuses `--teacher` /
+/// `--env-dir` for other variants and `nl-ts` without a teacher.
+fn with_teacher(
+    opts: &FitOptions,
+    mut info: RunInfo,
+    ds: &Dataset,
+    device: &Device,
+) -> Result<(RunInfo, Option<teacher::Teacher>)> {
+    if opts.variant != Variant::NlTs {
+        if opts.teacher.is_some() || opts.env_dir.is_some() {
+            bail!("--teacher and --env-dir are for --variant nl-ts only");
+        }
+        return Ok((info, None));
+    }
+    let Some(t) = &opts.teacher else {
+        bail!(
+            "--variant nl-ts trains its second stage from a first-stage run: pass --teacher RUN, a finished `travatar-train fit --variant ours` run on the same dataset"
+        );
+    };
+    let env_dir = opts
+        .env_dir
+        .clone()
+        .unwrap_or_else(teacher::default_env_dir);
+    let stage = teacher::TwoStage::new(t, &env_dir)?;
+    let loaded = teacher::Teacher::open(&stage, &info, ds, device)?;
+    info.two_stage = Some(stage);
+    Ok((info, Some(loaded)))
 }
 
 /// Loads the run in `opts.out` for a resume, refusing a dataset that differs.
@@ -521,12 +567,33 @@ fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSta
     }
     let (model, optim) = load_checkpoint(&ckpt, &info, device, &path)?;
     let template = load_gltf(&out.join(files::TEMPLATE))?;
+    if opts.teacher.is_some() || opts.env_dir.is_some() {
+        bail!(
+            "--teacher and --env-dir start an nl-ts run; a resume uses the run's own (leave them out)"
+        );
+    }
+    let teacher = match &info.two_stage {
+        Some(stage) => Some(teacher::Teacher::open(stage, &info, ds, device)?),
+        None => None,
+    };
     Ok(RunState {
         info,
         template,
         model,
         optim,
         iteration: ckpt.meta.iteration,
+        teacher,
+    })
+}
+
+/// True when every frame's light has at most two levels (lights on and a
+/// base or off): group or OLAT patterns, not environment playback.
+fn lit_by_patterns(ds: &Dataset) -> bool {
+    ds.frames().iter().all(|f| {
+        let mut levels: Vec<u32> = f.light.iter().map(|v| v.to_bits()).collect();
+        levels.sort_unstable();
+        levels.dedup();
+        levels.len() <= 2
     })
 }
 
@@ -534,6 +601,12 @@ fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSta
 pub fn fit(opts: &FitOptions) -> Result<FitReport> {
     let ds = Dataset::open(&opts.data)
         .with_context(|| format!("opening the dataset {}", opts.data.display()))?;
+    if opts.variant == Variant::NlEnv && lit_by_patterns(&ds) {
+        eprintln!(
+            "warning: --variant nl-env is NL trained on environment lighting, but every frame of {} is lit by an on/off pattern; make its data with `travatar-capture synth --train-light env` (or a stage playing environment maps)",
+            ds.dir().display()
+        );
+    }
     let device = Device::flex().autodiff();
     let state = if opts.resume {
         resume_run(opts, &ds, &device)?
@@ -546,8 +619,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         mut model,
         mut optim,
         iteration,
+        teacher,
     } = state;
-    let mut objective = Objective::new(&info, &ds, &template, opts, &device)?;
+    let mut objective = Objective::new(&info, &ds, &template, opts, &device)?.with_teacher(teacher);
     if let Some(extra) = opts
         .resume
         .then(|| Checkpoint::load(&opts.out.join(files::CHECKPOINT)))

@@ -29,6 +29,7 @@ use travatar_core::raymarch::pixel_ray;
 use super::FitOptions;
 use super::data::encoder_views;
 use super::sampler::Batch;
+use super::teacher::Teacher;
 use crate::checkpoint::Checkpoint;
 use crate::eval::view_direction;
 use crate::loss::{
@@ -88,6 +89,8 @@ pub struct Objective {
     poses: Option<Vec<[f32; 12]>>,
     /// The `nl-lcl` variant's lighting-consistency term is on.
     lcl: bool,
+    /// The `nl-ts` variant's first stage: targets and lights come from it.
+    teacher: Option<Teacher>,
     encoder: [String; 3],
     res: usize,
     n_lights: usize,
@@ -229,6 +232,7 @@ impl Objective {
                 .collect(),
             poses,
             lcl,
+            teacher: None,
             encoder: info.encoder_cameras.clone(),
             res: c.encoder_res,
             n_lights: c.n_lights,
@@ -248,6 +252,14 @@ impl Objective {
             ds,
             device: device.clone(),
         })
+    }
+
+    /// The objective of an `nl-ts` second stage: every step's light is an
+    /// environment from the teacher's bank and its targets the teacher's
+    /// render (see [`super::teacher`]).
+    pub fn with_teacher(mut self, teacher: Option<Teacher>) -> Objective {
+        self.teacher = teacher;
+        self
     }
 
     /// Column names of the loss log (the weighted total, then each term's
@@ -375,10 +387,19 @@ impl Objective {
         let mut light = Vec::with_capacity(b * nl);
         let mut dirs = Vec::with_capacity(b * 3);
         let mut eps = Vec::with_capacity(b * zd);
+        // nl-ts: one environment of the teacher's bank per image, at the
+        // frame's total light, drawn from the step's seed (exact resume).
+        let mut env_rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x7e5);
         for it in &batch.items {
             let (f, l) = &self.ds_frames[it.frame];
             let f = *f;
-            light.extend_from_slice(&l.clone());
+            match &self.teacher {
+                Some(t) => {
+                    let k = env_rng.random_range(0..t.bank().len());
+                    light.extend(t.bank().scaled(k, l.iter().sum()));
+                }
+                None => light.extend_from_slice(l),
+            }
             views.extend_from_slice(&self.views(f)?);
             let cam = &self.ds.rig().cameras[it.camera];
             dirs.extend(view_direction(cam, self.origin).to_array());
@@ -388,12 +409,21 @@ impl Objective {
         let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
         let step_inputs = (light.clone(), dirs.clone());
         let out = model.forward(AvatarInputs {
-            views: Tensor::from_data(TensorData::new(views, [b, 3, res, res]), &device),
+            views: Tensor::from_data(TensorData::new(views.clone(), [b, 3, res, res]), &device),
             light: LightInput::Mono(light),
             view_dir: dirs,
             eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
         });
-        let rays = self.rays(batch).context("sampling the batch's rays")?;
+        let mut rays = self.rays(batch).context("sampling the batch's rays")?;
+        if let Some(t) = &self.teacher {
+            rays.target = t.targets(
+                Tensor::from_data(TensorData::new(views.clone(), [b, 3, res, res]), &device),
+                step_inputs.0.clone(),
+                step_inputs.1.clone(),
+                &rays,
+                &self.render,
+            );
+        }
         let rendered = render_batch(model, &out, &self.layout, &rays, &self.render);
         let r = self.rays;
         let pred = rendered.color.clone().narrow(1, 0, r).reshape([b * r, 3]);

@@ -236,3 +236,23 @@ pub fn err(args: &[&str]) -> String {
     assert!(!out.status.success(), "travatar-train {args:?} succeeded");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
+
+/// `travatar-train fit --preset tiny --quiet` on `data` into `out` for
+/// `iters` iterations with `extra` arguments, asserting success.
+pub fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> std::process::Output {
+    let it = iters.to_string();
+    let mut a = vec![
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        out.to_str().unwrap(),
+        "--iters",
+        &it,
+        "--quiet",
+    ];
+    a.extend_from_slice(extra);
+    ok(&a)
+}
