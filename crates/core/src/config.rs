@@ -196,7 +196,9 @@ impl AvatarConfig {
     /// (flex backend, release; `travatar-train`'s `model_timing` example), so a
     /// fit gets about 5000-8000 steps in 90 minutes before the marcher's cost. `n_mesh` is a
     /// default for a coarse template; the trainer sets it from the template it
-    /// loads.
+    /// loads. Adam's lr is 1e-3, not the paper's 1e-4: at 1e-4 the colours of
+    /// a small fit had barely moved after 1000 steps, and the demo avatar
+    /// (1e-3, 5000 steps) met the targets (assets/demo/README.md).
     pub fn small() -> Self {
         AvatarConfig {
             n_mesh: 2000,
@@ -216,7 +218,7 @@ impl AvatarConfig {
             appearance: AppearanceVariant::Ours,
             volradius_mm: 256.0,
             loss: LossWeights::paper(),
-            lr: 1e-4,
+            lr: 1e-3,
             rays_per_image: 4096,
             batch_size: 1,
             radiance_per_light: 1.0,
@@ -435,6 +437,7 @@ mod tests {
         assert_eq!(p.loss, LossWeights::paper());
         assert_eq!(p.lr, 1e-4);
         assert_eq!(AvatarConfig::small().prim_grid(), 32);
+        assert_eq!(AvatarConfig::small().lr, 1e-3);
         assert_eq!(AvatarConfig::tiny().slab_size(), 16);
         assert_eq!(
             AvatarConfig::preset("small").unwrap(),

@@ -38,7 +38,8 @@ enum Command {
         /// Total iterations of the run (a resume continues up to it).
         #[arg(long, default_value_t = 1000)]
         iters: u64,
-        /// Adam learning rate (default: the preset's, 1e-4 as in the paper).
+        /// Adam learning rate (default: the preset's: 1e-4 as in the paper for
+        /// paper and tiny, 1e-3 for small).
         #[arg(long)]
         lr: Option<f64>,
         /// Override a loss weight of the preset, NAME=VALUE (l1, vgg, gan,
