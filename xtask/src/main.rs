@@ -9,7 +9,11 @@
 //!   the shipped default (the demo avatar relit by each shipped map and
 //!   animated by the shipped clip; PNGs and a contact sheet where there is no
 //!   window).
+//! - `cargo xtask ablation [--preset small|tiny] [--iters N] [--jobs J]
+//!   [--out DIR]`: the paper's Table 2 on the synthetic subject (captures,
+//!   the five fits, eval, a Markdown table).
 
+mod ablation;
 mod demo;
 mod setup;
 
@@ -20,6 +24,7 @@ fn main() -> ExitCode {
     let result = match args.first().map(String::as_str) {
         Some("test") => setup::test(&args[1..]),
         Some("demo") => demo::run(&args[1..]),
+        Some("ablation") => ablation::run(&args[1..]),
         Some("setup") => setup::install().map(|_| ()),
         _ => {
             eprintln!(
@@ -27,6 +32,8 @@ fn main() -> ExitCode {
                  commands:\n  \
                  test [ARGS...]   install what the tests need, then cargo test --workspace ARGS...\n  \
                  demo [--headless] [--out DIR] [--frames N]  the demo avatar relit and animated (PNGs under target/demo/)\n  \
+                 ablation [--preset small|tiny] [--iters N] [--jobs J] [--out DIR]\n                  \
+                 the paper's Table 2 on the synthetic subject (target/ablation/table.md)\n  \
                  setup            only install what the tests need"
             );
             return ExitCode::from(2);
