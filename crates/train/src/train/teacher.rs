@@ -57,14 +57,19 @@ pub struct TwoStage {
 }
 
 impl TwoStage {
-    /// The second stage of a new run from the teacher run `teacher`.
+    /// The second stage of a new run from the teacher run `teacher`
+    /// (paths made absolute, so a resume from elsewhere finds them).
     pub fn new(teacher: &Path, env_dir: &Path) -> Result<TwoStage> {
-        let ckpt = Checkpoint::load(&teacher.join(files::CHECKPOINT))
-            .with_context(|| format!("the nl-ts teacher run {}", teacher.display()))?;
+        let what = format!("the nl-ts teacher run {}", teacher.display());
+        let ckpt =
+            Checkpoint::load(&teacher.join(files::CHECKPOINT)).with_context(|| what.clone())?;
+        let absolute = |p: &Path, what: &str| {
+            std::fs::canonicalize(p).with_context(|| format!("{what} {}", p.display()))
+        };
         Ok(TwoStage {
-            teacher: teacher.to_path_buf(),
+            teacher: absolute(teacher, "the nl-ts teacher run")?,
             teacher_iteration: ckpt.meta.iteration,
-            env_dir: env_dir.to_path_buf(),
+            env_dir: absolute(env_dir, "the nl-ts environment folder")?,
             yaws: YAWS,
         })
     }
