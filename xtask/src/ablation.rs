@@ -8,7 +8,7 @@
 //!    test frames are the same images.
 //! 2. Five fits: `ours`, `nl`, `nl-lcl` and `nl-ts` on `data` (nl-ts's
 //!    teacher is the `ours` run, so it starts when that finishes), `nl-env`
-//!    on `data-env`; `--jobs` at a time, one thread each. An existing run
+//!    on `data-env`; `--jobs` at a time, sharing the cores. An existing run
 //!    is resumed (exactly) up to `--iters`, so an interrupted ablation
 //!    continues where it stopped.
 //! 3. `eval` of every run on the test frames (relighting under studio,
@@ -79,8 +79,8 @@ fn binary(name: &str) -> PathBuf {
     setup::target_dir().join("release").join(name)
 }
 
-/// Starts `cmd` on one thread with its stderr (and its stdout, unless
-/// given `stdout`) in `log`.
+/// Starts `cmd` with its stderr (and its stdout, unless given `stdout`)
+/// in `log`.
 fn spawn_logged(cmd: &mut Command, log: &Path, stdout: Option<&Path>) -> Result<Child> {
     let f = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let out = match stdout {
@@ -89,7 +89,6 @@ fn spawn_logged(cmd: &mut Command, log: &Path, stdout: Option<&Path>) -> Result<
     };
     cmd.stdout(out)
         .stderr(f)
-        .env("RAYON_NUM_THREADS", "1")
         .spawn()
         .with_context(|| format!("starting {:?}", cmd.get_program()))
 }
@@ -163,6 +162,9 @@ fn train_all(o: &Options, data: &Path, data_env: &Path, logs: &Path) -> Result<(
     // The teacher first, so that its student is not the last to start.
     pending.sort_by_key(|r| r.0 != "ours");
     let mut running: Vec<(&str, Child, PathBuf, Instant)> = Vec::new();
+    // The cores shared among the jobs.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / o.jobs).max(1);
     let mut done: Vec<&str> = Vec::new();
     while !pending.is_empty() || !running.is_empty() {
         while running.len() < o.jobs {
@@ -177,6 +179,7 @@ fn train_all(o: &Options, data: &Path, data_env: &Path, logs: &Path) -> Result<(
             let d = if env { data_env } else { data };
             let log = logs.join(format!("fit-{name}.log"));
             let mut c = fit_command(o, name, variant, d, teacher.as_deref());
+            c.env("RAYON_NUM_THREADS", threads.to_string());
             eprintln!("xtask: ablation: fitting {name} ({} iterations)", o.iters);
             running.push((name, spawn_logged(&mut c, &log, None)?, log, Instant::now()));
         }
