@@ -13,61 +13,7 @@ mod common;
 use common::{Case, Tensor, compare};
 use ort::session::Session;
 use ort::value::Tensor as OrtTensor;
-use std::path::PathBuf;
-use std::sync::OnceLock;
-
-/// The ONNX Runtime environment, or why there is none.
-fn environment() -> Result<&'static ort::environment::Environment, String> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
-    ENV.get_or_init(|| {
-        let path = std::env::var_os("ORT_DYLIB_PATH")
-            .map(PathBuf::from)
-            .ok_or_else(|| {
-                "ORT_DYLIB_PATH is not set: point it at libonnxruntime.so.1.31.x \
-                 (`cargo xtask test` installs it under target/onnxruntime/)"
-                    .to_string()
-            })?;
-        // ort panics when the file is missing: check first.
-        if !path.is_file() {
-            return Err(format!(
-                "ORT_DYLIB_PATH={} is not a file (run `cargo xtask test`, which installs the \
-                 ONNX Runtime library, or fix the path)",
-                path.display()
-            ));
-        }
-        ort::init_from(&path)
-            .map_err(|e| format!("loading ONNX Runtime from {}: {e}", path.display()))?
-            .with_name("travatar-onnx-tests")
-            .build()
-            .map_err(|e| format!("creating the ONNX Runtime environment: {e}"))
-    })
-    .as_ref()
-    .map_err(Clone::clone)
-}
-
-/// The environment, or `None` after printing why (and panicking when
-/// `TRAVATAR_REQUIRE_ORT=1`).
-fn runtime(test: &str) -> Option<&'static ort::environment::Environment> {
-    match environment() {
-        Ok(env) => Some(env),
-        Err(why) => {
-            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
-            }
-            eprintln!("note: skipping {test}: {why}");
-            None
-        }
-    }
-}
-
-fn session(env: &ort::environment::Environment, bytes: &[u8]) -> Session {
-    Session::builder(env)
-        .expect("session builder")
-        .with_intra_threads(1)
-        .expect("intra threads")
-        .commit_from_memory(bytes)
-        .expect("ONNX Runtime accepts the model")
-}
+use travatar_ort_testing::{runtime, session};
 
 /// Runs `inputs` through the model, returning the named outputs.
 fn run(session: &mut Session, inputs: &[(String, Tensor)], names: &[&str]) -> Vec<Tensor> {

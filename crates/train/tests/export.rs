@@ -15,8 +15,6 @@ use burn::tensor::{Distribution, TensorData};
 use ort::session::Session;
 use ort::value::Tensor as OrtTensor;
 use std::collections::HashMap;
-use std::path::PathBuf;
-use std::sync::OnceLock;
 use travatar_core::config::{AppearanceVariant, AvatarConfig};
 use travatar_core::mesh::{Mesh, procedural};
 use travatar_core::package::interface::{
@@ -26,60 +24,9 @@ use travatar_core::package::interface::{
 use travatar_core::package::*;
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::rig::stage::fibonacci_sphere;
+use travatar_ort_testing::{runtime, session};
 use travatar_train::export::*;
 use travatar_train::model::*;
-
-// ---- ONNX Runtime ----
-
-fn environment() -> Result<&'static ort::environment::Environment, String> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
-    ENV.get_or_init(|| {
-        let path = std::env::var_os("ORT_DYLIB_PATH")
-            .map(PathBuf::from)
-            .ok_or_else(|| {
-                "ORT_DYLIB_PATH is not set: point it at libonnxruntime.so.1.31.x \
-                 (`cargo xtask test` installs it under target/onnxruntime/)"
-                    .to_string()
-            })?;
-        // ort panics when the file is missing: check first.
-        if !path.is_file() {
-            return Err(format!(
-                "ORT_DYLIB_PATH={} is not a file (run `cargo xtask test`, which installs the \
-                 ONNX Runtime library, or fix the path)",
-                path.display()
-            ));
-        }
-        ort::init_from(&path)
-            .map_err(|e| format!("loading ONNX Runtime from {}: {e}", path.display()))?
-            .with_name("travatar-export-tests")
-            .build()
-            .map_err(|e| format!("creating the ONNX Runtime environment: {e}"))
-    })
-    .as_ref()
-    .map_err(Clone::clone)
-}
-
-fn runtime(test: &str) -> Option<&'static ort::environment::Environment> {
-    match environment() {
-        Ok(env) => Some(env),
-        Err(why) => {
-            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
-            }
-            eprintln!("note: skipping {test}: {why}");
-            None
-        }
-    }
-}
-
-fn session(env: &ort::environment::Environment, bytes: &[u8]) -> Session {
-    Session::builder(env)
-        .expect("session builder")
-        .with_intra_threads(1)
-        .expect("intra threads")
-        .commit_from_memory(bytes)
-        .expect("ONNX Runtime accepts the model")
-}
 
 /// A dense row-major tensor.
 #[derive(Clone, Debug, PartialEq)]
