@@ -15,12 +15,12 @@
 
 mod common;
 
-use bevy::camera::{Exposure, RenderTarget};
+use bevy::camera::Exposure;
 use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::process::ExitCode;
-use travatar::headless::{CaptureImage, CaptureSink, capture_target, headless_app};
+use travatar::headless::{CaptureSink, capture_target, headless_app, render_to_image};
 use travatar::{Avatar, AvatarCamera, AvatarModel};
 
 fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>, CaptureSink)>) {
@@ -111,10 +111,7 @@ fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>,
         orbit.transform(),
     ));
     if let Some((image, sink)) = target {
-        camera.insert((
-            RenderTarget::Image(image.clone().into()),
-            CaptureImage { image, sink },
-        ));
+        camera.insert(render_to_image(image, sink));
     }
 }
 

@@ -114,6 +114,15 @@ pub struct CaptureImage {
     pub sink: CaptureSink,
 }
 
+/// The components that make a camera render into `image` (made by
+/// [`capture_target`]) and read every frame back into `sink`.
+pub fn render_to_image(image: Handle<Image>, sink: CaptureSink) -> impl Bundle {
+    (
+        bevy::camera::RenderTarget::Image(image.clone().into()),
+        CaptureImage { image, sink },
+    )
+}
+
 #[derive(Resource, Default)]
 struct Captures(Vec<CaptureImage>);
 
@@ -225,6 +234,13 @@ fn read_back(
 /// ([`finish_plugins`], then `app.update()`), reading frames from a
 /// [`CaptureImage`]'s sink. Works on a software Vulkan (lavapipe).
 pub fn headless_app(assets: Option<&std::path::Path>) -> App {
+    headless_app_with(assets, true)
+}
+
+/// [`headless_app`], without Bevy's `LogPlugin` when `log` is false: its
+/// logger is global to the process, so only one app of a test binary may
+/// install it.
+pub fn headless_app_with(assets: Option<&std::path::Path>, log: bool) -> App {
     use bevy::render::RenderPlugin;
     use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
     use bevy::window::ExitCondition;
@@ -239,10 +255,12 @@ pub fn headless_app(assets: Option<&std::path::Path>) -> App {
     if let Some(p) = assets {
         asset.file_path = p.to_string_lossy().into_owned();
     }
+    let mut plugins = DefaultPlugins.build().disable::<PipelinedRenderingPlugin>();
+    if !log {
+        plugins = plugins.disable::<bevy::log::LogPlugin>();
+    }
     app.add_plugins(
-        DefaultPlugins
-            .build()
-            .disable::<PipelinedRenderingPlugin>()
+        plugins
             .set(WindowPlugin {
                 primary_window: None,
                 exit_condition: ExitCondition::DontExit,

@@ -18,7 +18,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use travatar::core::package::{MANIFEST_FILE, Package};
 use travatar::core::raymarch::look_at;
-use travatar::runtime::environment;
 use travatar::{Avatar, AvatarAssetPlugin, AvatarModel, AvatarPrimitives, DecodeState};
 
 const FIXTURE: &str = "tests/data/tiny.travatar";
@@ -34,21 +33,6 @@ fn folder(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// True when ONNX Runtime can be used; else prints why (and panics when
-/// `TRAVATAR_REQUIRE_ORT=1`).
-fn have_runtime(test: &str) -> bool {
-    match environment() {
-        Ok(_) => true,
-        Err(why) => {
-            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
-            }
-            eprintln!("note: skipping {test}: {why}");
-            false
-        }
-    }
 }
 
 /// The fixture's bytes with `manifest.json` edited by `f`.
@@ -232,7 +216,7 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
         .world_mut()
         .spawn((Avatar::new(broken), Transform::from_xyz(0.3, 0.0, 0.0)))
         .id();
-    start(&mut app);
+    finish_plugins(&mut app);
     let f = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
     let world = app.world_mut();
     let frame = world.get::<AvatarPrimitives>(avatar).unwrap().0.clone();

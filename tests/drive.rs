@@ -23,7 +23,6 @@ use travatar::core::drive::{BlendshapeFrame, CsvClip, LiveLinkPacket, arkit};
 use travatar::core::package::Package;
 use travatar::drive::livelink::{LiveLinkUdpState, head_rotation, weights_in_order};
 use travatar::drive::{ExpressionInput, resolve};
-use travatar::runtime::environment;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarDrive, AvatarDrivePlugin, AvatarModel, BankEntry,
     LiveLinkClip, LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,
@@ -33,21 +32,6 @@ const FIXTURE: &str = "tests/data/tiny.travatar";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// True when ONNX Runtime can be used; else prints why (and panics when
-/// `TRAVATAR_REQUIRE_ORT=1`).
-fn have_runtime(test: &str) -> bool {
-    match environment() {
-        Ok(_) => true,
-        Err(why) => {
-            if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
-                panic!("{test}: ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {why}");
-            }
-            eprintln!("note: skipping {test}: {why}");
-            false
-        }
-    }
 }
 
 /// An app with the drive plugins and no renderer; `Time` advances by
@@ -62,7 +46,7 @@ fn drive_app(step: Duration) -> App {
         LiveLinkDrivePlugin,
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
-    common::start(&mut app);
+    common::finish_plugins(&mut app);
     app
 }
 
@@ -174,7 +158,7 @@ fn csv_clip_loads_as_an_asset() {
         AvatarDrivePlugin,
         LiveLinkDrivePlugin,
     ));
-    common::start(&mut app);
+    common::finish_plugins(&mut app);
     let clip: Handle<LiveLinkClip> = app
         .world()
         .resource::<AssetServer>()
@@ -325,7 +309,7 @@ fn fixture_model() -> AvatarModel {
 
 #[test]
 fn blendshapes_resolve_through_the_expression_model() {
-    if !have_runtime("blendshapes_resolve_through_the_expression_model") {
+    if !common::have_runtime("blendshapes_resolve_through_the_expression_model") {
         return;
     }
     let model = fixture_model();
@@ -453,7 +437,7 @@ fn a_played_clip_gives_codes_or_one_error() {
     }
 
     // With one: a code of z_dim per frame, changing as the clip plays.
-    if !have_runtime("a_played_clip_gives_codes_or_one_error") {
+    if !common::have_runtime("a_played_clip_gives_codes_or_one_error") {
         return;
     }
     let mut app = drive_app(Duration::from_millis(100));

@@ -39,7 +39,7 @@ fn gpu_render_with(scene: &Scene, cam: &RigCamera, bg: [f32; 3], limits: MarchLi
     let image = target(&mut app, cam.width, cam.height);
     let sink = spawn_camera(&mut app, cam, image, bg, 0);
     spawn_avatar(&mut app, scene);
-    start(&mut app);
+    finish_plugins(&mut app);
     let f = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
     f.to_linear_rgb().unwrap()
 }
@@ -321,7 +321,7 @@ fn render_with_box(
         .entity_mut(avatar)
         .insert(Visibility::Hidden);
     spawn_box(&mut app, box_c, box_s, [0.2, 0.6, 0.3]);
-    start(&mut app);
+    finish_plugins(&mut app);
     // The box is drawn once the corner shows the clear colour and the box's
     // centre pixel is green.
     let centre = {
@@ -459,7 +459,7 @@ fn two_avatars_and_two_cameras_render_in_one_app() {
         .collect();
     spawn_avatar(&mut app, &a);
     spawn_avatar(&mut app, &b);
-    start(&mut app);
+    finish_plugins(&mut app);
     let frames = frames_when(&mut app, &sinks, TIMEOUT, |f| f.avatar_draws == 4);
     for ((cam, f), bg) in cams.iter().zip(&frames).zip(bg) {
         // The plugin draws far to near (distance to each avatar's centre).

@@ -2,12 +2,12 @@
 //! with the avatar's exposure, and the orbit camera that shows them.
 
 use super::Orbit;
-use bevy::camera::{Exposure, RenderTarget};
+use bevy::camera::Exposure;
 use bevy::light::Skybox;
 use bevy::prelude::*;
 use std::path::{Path, PathBuf};
 use travatar::core::envmap::EnvMap;
-use travatar::headless::{CaptureImage, CaptureSink};
+use travatar::headless::{CaptureSink, render_to_image};
 use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
 use travatar::lighting::{LightingCache, light_vector};
 use travatar::{AvatarCamera, AvatarLighting, AvatarModel, LightSource};
@@ -80,9 +80,6 @@ pub fn spawn_camera(world: &mut World, target: Option<(Handle<Image>, CaptureSin
         orbit.transform(),
     ));
     if let Some((image, sink)) = target {
-        camera.insert((
-            RenderTarget::Image(image.clone().into()),
-            CaptureImage { image, sink },
-        ));
+        camera.insert(render_to_image(image, sink));
     }
 }

@@ -3,22 +3,18 @@
 
 #![allow(dead_code)]
 
-use bevy::app::PluginsState;
-use bevy::camera::{Hdr, RenderTarget};
+use bevy::camera::Hdr;
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
-use bevy::log::LogPlugin;
 use bevy::prelude::*;
-use bevy::render::RenderPlugin;
-use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
 use bevy::render::render_resource::{TextureFormat, TextureUsages};
 use bevy::render::view::Msaa;
-use bevy::window::ExitCondition;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use travatar::TravatarPlugin;
 use travatar::coords::opencv_camera;
 use travatar::core::rig::Camera as RigCamera;
-use travatar::headless::{CaptureImage, CaptureSink, CapturedFrame, HeadlessCapturePlugin};
+use travatar::headless::{CaptureSink, CapturedFrame, headless_app_with, render_to_image};
+
+pub use travatar::headless::finish_plugins;
 
 /// Render tests share the CPU's cores (lavapipe): one at a time.
 pub static SERIAL: Mutex<()> = Mutex::new(());
@@ -28,41 +24,11 @@ pub fn app() -> App {
     app_with_assets(None)
 }
 
-/// [`app`] whose asset folder is `assets` (an absolute path) when given.
+/// [`app`] whose asset folder is `assets` (an absolute path) when given;
+/// Bevy's logger only when `TRAVATAR_TEST_LOG` is set (it is global: one
+/// test at a time).
 pub fn app_with_assets(assets: Option<&std::path::Path>) -> App {
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        let dir = std::env::temp_dir().join("travatar-xdg");
-        let _ = std::fs::create_dir_all(&dir);
-        // SAFETY: set before any thread of the app starts.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
-    }
-    let mut app = App::new();
-    let mut plugins = DefaultPlugins.build().disable::<PipelinedRenderingPlugin>();
-    // Bevy's logger is global: on only when asked for (one test at a time).
-    if std::env::var_os("TRAVATAR_TEST_LOG").is_none() {
-        plugins = plugins.disable::<LogPlugin>();
-    }
-    app.add_plugins(
-        plugins
-            .set(WindowPlugin {
-                primary_window: None,
-                exit_condition: ExitCondition::DontExit,
-                ..default()
-            })
-            .set(RenderPlugin {
-                synchronous_pipeline_compilation: true,
-                ..default()
-            })
-            .set(AssetPlugin {
-                file_path: assets.map_or_else(
-                    || AssetPlugin::default().file_path,
-                    |p| p.to_string_lossy().into_owned(),
-                ),
-                ..default()
-            }),
-    )
-    .add_plugins((TravatarPlugin, HeadlessCapturePlugin));
-    app
+    headless_app_with(assets, std::env::var_os("TRAVATAR_TEST_LOG").is_some())
 }
 
 /// A linear float render target that can be read back.
@@ -90,28 +56,15 @@ pub fn spawn_camera(
             order,
             ..default()
         },
-        RenderTarget::Image(image.clone().into()),
         Hdr,
         Tonemapping::None,
         DebandDither::Disabled,
         Msaa::Off,
         transform,
         projection,
-        CaptureImage {
-            image,
-            sink: sink.clone(),
-        },
+        render_to_image(image, sink.clone()),
     ));
     sink
-}
-
-/// Finishes the app's plugins (as `App::run` would) before updating by hand.
-pub fn start(app: &mut App) {
-    while app.plugins_state() == PluginsState::Adding {
-        bevy::tasks::tick_global_task_pools_on_main_thread();
-    }
-    app.finish();
-    app.cleanup();
 }
 
 /// Updates until every sink has a frame for which `ready` holds; panics
@@ -158,4 +111,10 @@ pub fn diff(a: &[f32], b: &[f32]) -> (f32, f32) {
         max = max.max(d);
     }
     ((sum / a.len() as f64) as f32, max)
+}
+
+/// True when ONNX Runtime can be used; else prints why (and panics when
+/// `TRAVATAR_REQUIRE_ORT=1`).
+pub fn have_runtime(test: &str) -> bool {
+    travatar_ort_testing::require(test, travatar::runtime::environment()).is_some()
 }

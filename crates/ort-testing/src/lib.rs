@@ -3,7 +3,7 @@
 //! under `target/onnxruntime/` and sets the variable), loaded once per test
 //! binary.
 //!
-//! Without the library a test that asks [`runtime`] prints a note and
+//! Without the library a test that asks [`runtime`] (or [`require`]) prints a note and
 //! passes, unless `TRAVATAR_REQUIRE_ORT=1` (set by `cargo xtask test`),
 //! where it fails saying what is missing.
 
@@ -44,7 +44,15 @@ pub fn environment() -> Result<&'static Environment, String> {
 /// The environment for `test`, or `None` after printing why (panicking
 /// instead when `TRAVATAR_REQUIRE_ORT=1`).
 pub fn runtime(test: &str) -> Option<&'static Environment> {
-    match environment() {
+    require(test, environment())
+}
+
+/// The tests' policy for a missing ONNX Runtime: `loaded` (an environment
+/// from this crate or the plugin's own loader), or `None` after printing
+/// why `test` is skipped; a panic instead when `TRAVATAR_REQUIRE_ORT=1`
+/// (set by `cargo xtask test`).
+pub fn require<T>(test: &str, loaded: Result<T, String>) -> Option<T> {
+    match loaded {
         Ok(env) => Some(env),
         Err(why) => {
             if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
