@@ -407,9 +407,10 @@ impl Objective {
         }
         let light = Tensor::<2>::from_data(TensorData::new(light, [b, nl]), &device);
         let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
+        let views = Tensor::<4>::from_data(TensorData::new(views, [b, 3, res, res]), &device);
         let step_inputs = (light.clone(), dirs.clone());
         let out = model.forward(AvatarInputs {
-            views: Tensor::from_data(TensorData::new(views.clone(), [b, 3, res, res]), &device),
+            views: views.clone(),
             light: LightInput::Mono(light),
             view_dir: dirs,
             eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
@@ -417,7 +418,7 @@ impl Objective {
         let mut rays = self.rays(batch).context("sampling the batch's rays")?;
         if let Some(t) = &self.teacher {
             rays.target = t.targets(
-                Tensor::from_data(TensorData::new(views.clone(), [b, 3, res, res]), &device),
+                views,
                 step_inputs.0.clone(),
                 step_inputs.1.clone(),
                 &rays,
