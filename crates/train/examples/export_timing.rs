@@ -175,7 +175,7 @@ fn main() {
         for _ in 0..5 {
             let t0 = Instant::now();
             let v = model.mesh.forward(zt.clone()) + model.template.clone().unsqueeze_dim::<3>(0);
-            let (t, o, rgb) = model.decode(zt.clone(), LightInput::Mono(lt.clone()), dt.clone());
+            let (t, o, rgb) = model.decode(zt.clone(), LightInput::Grey(lt.clone()), dt.clone());
             let [_, v3, n] = rgb.dims();
             let o = o.swap_dims(1, 2);
             let rgb = rgb.reshape([1, 3, v3 / 3, n]).permute([0, 3, 2, 1]);

@@ -20,7 +20,7 @@ fn randn<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
 fn inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
         views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
-        light: LightInput::Mono(Tensor::random(
+        light: LightInput::Grey(Tensor::random(
             [b, cfg.n_lights],
             Distribution::Uniform(0.0, 1.0),
             device,
@@ -92,7 +92,7 @@ fn main() {
         let inp = inputs(&cfg, b, &device);
         let z = randn([b, cfg.z_dim], &device);
         let light = match &inp.light {
-            LightInput::Mono(l) => l.clone(),
+            LightInput::Grey(l) => l.clone(),
             LightInput::Rgb(_) => unreachable!(),
         };
         let mut parts: Vec<(&str, f64)> = Vec::new();

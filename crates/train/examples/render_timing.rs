@@ -75,7 +75,7 @@ fn main() {
             Distribution::Normal(0.0, 1.0),
             &device,
         ),
-        light: LightInput::Mono(Tensor::random(
+        light: LightInput::Grey(Tensor::random(
             [1, cfg.n_lights],
             Distribution::Uniform(0.0, 1.0),
             &device,

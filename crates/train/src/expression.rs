@@ -26,10 +26,9 @@ use serde::Serialize;
 use travatar_core::dataset::Dataset;
 use travatar_core::drive::arkit::NAMES;
 
-use crate::export::run::encode_frame;
-use crate::export::{ExpressionExport, Mlp};
-use crate::loss::tensor_file::{TensorEntry, read_tensor_file, write_tensor_file};
-use crate::train::{FittedRun, open_fitted};
+use crate::infer::encode_frame;
+use crate::io::{TensorEntry, read_tensor_file, write_tensor_file};
+use crate::run::{FittedRun, open_fitted};
 
 /// File of the fitted network in a run folder.
 pub const WEIGHTS_FILE: &str = "expression.safetensors";
@@ -149,17 +148,6 @@ impl ExpressionRecord {
             mlp: ExpressionMlp { layers },
             names: NAMES.iter().map(|s| s.to_string()).collect(),
         }))
-    }
-
-    /// As the exporter takes it.
-    pub fn export(&self) -> ExpressionExport<'_> {
-        ExpressionExport {
-            mlp: Mlp {
-                layers: &self.mlp.layers,
-                leaky_slope: SLOPE,
-            },
-            blendshapes: self.names.clone(),
-        }
     }
 }
 

@@ -54,8 +54,8 @@ enum Command {
         #[arg(long)]
         resume: bool,
         /// ours, or one of the paper's ablation baselines (nl, nl-env, nl-lcl, nl-ts).
-        #[arg(long, default_value = "ours", value_parser = ["ours", "nl", "nl-env", "nl-lcl", "nl-ts"])]
-        variant: String,
+        #[arg(long, value_enum, default_value_t = Variant::Ours)]
+        variant: Variant,
         /// nl-ts: the first-stage run (a finished --variant ours run on the
         /// same dataset) whose renders under environment maps the second
         /// stage learns.
@@ -171,7 +171,6 @@ fn run() -> anyhow::Result<i32> {
             patch,
             quiet,
         } => {
-            let variant = Variant::parse(&variant)?;
             let stop = Arc::new(AtomicBool::new(false));
             let s = stop.clone();
             ctrlc::set_handler(move || {

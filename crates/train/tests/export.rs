@@ -208,7 +208,7 @@ fn burn_outputs(f: &Fixture, x: &Inputs) -> HashMap<String, Dense> {
     );
     let dv = f.model.mesh.forward(z.clone());
     let vertices = dv + f.model.template.clone().unsqueeze_dim::<3>(0);
-    let (t, o, rgb) = f.model.decode(z, LightInput::Mono(light), view);
+    let (t, o, rgb) = f.model.decode(z, LightInput::Grey(light), view);
     let [b, v3, n] = rgb.dims();
     let v = v3 / 3;
     let opacity = o.swap_dims(1, 2); // [B, n_prim, m^3]

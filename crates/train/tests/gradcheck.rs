@@ -49,7 +49,7 @@ fn fixture(cfg: &AvatarConfig, b: usize, device: &Device) -> Fixture {
     Fixture {
         inputs: AvatarInputs {
             views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
-            light: LightInput::Mono(Tensor::random(
+            light: LightInput::Grey(Tensor::random(
                 [b, cfg.n_lights],
                 Distribution::Uniform(0.0, 1.0),
                 device,

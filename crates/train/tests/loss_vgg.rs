@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
+use travatar_train::io::{TensorEntry, read_tensor_file, write_tensor_file};
 use travatar_train::loss::vgg::vgg16_tensor_shapes;
 use travatar_train::loss::*;
 

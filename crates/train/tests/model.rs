@@ -36,7 +36,7 @@ fn rel_err(a: &[f32], b: &[f32]) -> f64 {
 fn inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
         views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
-        light: LightInput::Mono(Tensor::random(
+        light: LightInput::Grey(Tensor::random(
             [b, cfg.n_lights],
             Distribution::Uniform(0.0, 1.0),
             device,

@@ -751,7 +751,7 @@ fn tiny_inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
             Distribution::Normal(0.0, 1.0),
             device,
         ),
-        light: LightInput::Mono(Tensor::random(
+        light: LightInput::Grey(Tensor::random(
             [b, cfg.n_lights],
             Distribution::Uniform(0.0, 1.0),
             device,

@@ -13,12 +13,11 @@ use glam::Vec3;
 use travatar_core::dataset::Dataset;
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::{self, MarchOptions};
-use travatar_train::eval::{Renderer, ViewLight, view_direction};
+use travatar_train::data::encoder_views;
+use travatar_train::infer::{Renderer, ViewLight, view_direction};
 use travatar_train::render::{ImageSample, RenderOptions, SampleOptions, sample_rays};
-use travatar_train::run::RunInfo;
-use travatar_train::train::data::encoder_views;
-use travatar_train::train::open_fitted;
-use travatar_train::train::teacher::{Teacher, TwoStage, default_env_dir};
+use travatar_train::run::{RunInfo, TwoStage, open_fitted};
+use travatar_train::train::teacher::{Teacher, default_env_dir};
 
 #[test]
 fn teacher_targets_are_the_teachers_render_under_the_environment() {
@@ -106,7 +105,7 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
     let img = renderer
         .render(
             &views,
-            ViewLight::Mono(&light),
+            ViewLight::Grey(&light),
             cam,
             cam_index,
             gain,

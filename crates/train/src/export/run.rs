@@ -11,17 +11,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use burn::prelude::*;
-use travatar_core::dataset::Dataset;
 use travatar_core::package::{ExpressionCode, LightScale, Lights, Package, Provenance};
 use travatar_core::primitives::PrimitiveLayout;
 
-use super::{ExportSpec, export_package};
-use crate::eval::spread;
-use crate::model::AvatarModel;
-use crate::run::{RunInfo, files};
-use crate::train::data::encoder_views;
-use crate::train::{FittedRun, open_fitted};
+use super::{ExportSpec, ExpressionExport, Mlp, export_package};
+use crate::expression::{self, ExpressionRecord};
+use crate::infer::{encode_frame, spread};
+use crate::run::{FittedRun, files, open_fitted};
 
 /// Options of `travatar-train export`.
 #[derive(Clone, Debug)]
@@ -35,26 +31,6 @@ pub struct ExportOptions {
     pub out: PathBuf,
     /// Expression codes in the bank, spread over the dataset's frames.
     pub bank: usize,
-}
-
-/// The mean `z` of the encoder for frame `index` of `ds`.
-pub fn encode_frame(
-    model: &AvatarModel,
-    info: &RunInfo,
-    ds: &Dataset,
-    index: u64,
-    test: bool,
-) -> Result<Vec<f32>> {
-    let res = info.config.encoder_res;
-    let enc: [String; 3] = info.encoder_cameras.clone();
-    let views = encoder_views(ds, &enc, index, res, test)?;
-    let device = model.template.device();
-    let t = Tensor::<4>::from_data(TensorData::new(views, [1, 3, res, res]), &device);
-    let code = model.encoder.forward(t);
-    code.mu
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| anyhow::anyhow!("reading the expression code: {e:?}"))
 }
 
 /// Training seconds recorded in the run's `timing.csv` for the iterations
@@ -100,8 +76,7 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         let z = encode_frame(&model, &info, &ds, f.index, false)?;
         bank.push(ExpressionCode::new(&f.segment, f.index, z));
     }
-    let expression =
-        crate::expression::ExpressionRecord::load_if_present(&opts.run, &model.template.device())?;
+    let expression = ExpressionRecord::load_if_present(&opts.run, &model.template.device())?;
     let spec = ExportSpec {
         config: &info.config,
         layout: &layout,
@@ -122,7 +97,18 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
             ..Provenance::default()
         },
         expression_bank: bank,
-        expression: expression.as_ref().map(|e| e.export()),
+        expression: expression.as_ref().map(expression_export),
     };
     Ok(export_package(&model, &spec, &opts.out)?)
+}
+
+/// A run's expression network as the exporter takes it.
+pub fn expression_export(record: &ExpressionRecord) -> ExpressionExport<'_> {
+    ExpressionExport {
+        mlp: Mlp {
+            layers: &record.mlp.layers,
+            leaky_slope: expression::SLOPE,
+        },
+        blendshapes: record.names.clone(),
+    }
 }

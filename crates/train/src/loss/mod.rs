@@ -4,7 +4,7 @@
 //! | term | module | weight (paper) | on |
 //! |---|---|---|---|
 //! | L1 photometric (MAE), grey for monochrome cameras | [`photometric`] | 1 | sampled rays `[N, 3]` |
-//! | VGG-16 perceptual | [`vgg`] (weights: [`tensor_file`]) | 0.1 | image patches `[B, 3, H, W]` |
+//! | VGG-16 perceptual | [`vgg`] (weights: [`crate::io`]) | 0.1 | image patches `[B, 3, H, W]` |
 //! | adversarial (LSGAN, PatchGAN discriminator) | [`gan`] | 0.005 | image patches |
 //! | expression-aware Laplacian | [`laplacian`] | 0.01 | the base mesh |
 //! | primitive rotation / translation | [`primitive`] | 10 | transform decoder output |
@@ -26,7 +26,6 @@ pub mod kld;
 pub mod laplacian;
 pub mod photometric;
 pub mod primitive;
-pub mod tensor_file;
 pub mod total;
 pub mod vgg;
 
@@ -41,7 +40,6 @@ pub use primitive::{
     PrimitiveRtConfig, RtForm, VolumeReduction, mask_weights, primitive_face_weight,
     primitive_rt_loss, volume_loss,
 };
-pub use tensor_file::{TensorEntry, read_tensor_file, write_tensor_file};
 pub use total::{LossInputs, LossSet, LossTerms, PatchPair, RayPair, total_loss};
 pub use vgg::{Vgg16, VggLoss, VggLossConfig};
 

@@ -13,7 +13,7 @@
 //! to the images only.
 //!
 //! The weights cannot be downloaded here; they load from a user-given
-//! [tensor file](super::tensor_file) holding torchvision's names
+//! [tensor file](crate::io) holding torchvision's names
 //! `features.{i}.weight` `[c_out, c_in, 3, 3]` and `features.{i}.bias`
 //! `[c_out]` for the conv indices `i` of [`VGG16_CONVS`] (other tensors, such
 //! as the classifier's, are ignored). `scripts/convert_vgg16.py` writes it
@@ -31,7 +31,7 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 use travatar_core::{Error, Result};
 
-use super::tensor_file::{TensorEntry, read_tensor_file};
+use crate::io::{TensorEntry, read_tensor_file};
 
 /// The convolutions of VGG-16 up to `relu4_3`: `(torchvision index in
 /// features, c_in, c_out)`.

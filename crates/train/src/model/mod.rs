@@ -142,7 +142,7 @@ pub struct AvatarModel {
 #[derive(Debug, Clone)]
 pub enum LightInput {
     /// One light vector per item, `[B, n_lights]` (grey light, all channels).
-    Mono(Tensor<2>),
+    Grey(Tensor<2>),
     /// An environment map's `l_R, l_G, l_B` per item, `[B, 3, n_lights]`
     /// ([`AppearanceDecoder::forward_rgb_light`]).
     Rgb(Tensor<3>),
@@ -240,7 +240,7 @@ impl AvatarModel {
         let transforms = flat(self.transform.forward(z.clone()));
         let opacity = flat(self.opacity.forward(z.clone()));
         let rgb = flat(match light {
-            LightInput::Mono(l) => self.appearance.forward(z, l, view_dir),
+            LightInput::Grey(l) => self.appearance.forward(z, l, view_dir),
             LightInput::Rgb(l) => self.appearance.forward_rgb_light(z, l, view_dir),
         });
         (transforms, opacity, rgb)

@@ -2,7 +2,7 @@
 //!
 //! One iteration: the [`sampler`] picks `batch_size` (frame, camera)
 //! training images and the seed of their stratified rays; the three encoder
-//! views of each frame ([`data::encoder_views`]), its light vector, the view
+//! views of each frame ([`crate::data::encoder_views`]), its light vector, the view
 //! direction and the noise go through [`AvatarModel::forward`]; the rays are
 //! rendered with [`crate::render::render_batch`] (composition, ray-march op,
 //! calibration, composite over the plates or the learned background, grey
@@ -16,7 +16,6 @@
 //! `checkpoint_every` iterations, at the end and on Ctrl-C, and an exact
 //! resume (see [`crate::checkpoint`] and [`sampler`]).
 
-pub mod data;
 pub mod init;
 pub mod log;
 pub mod objective;
@@ -24,7 +23,7 @@ pub mod preview;
 pub mod sampler;
 pub mod teacher;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -33,23 +32,25 @@ use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::ModuleRecord;
 use glam::Vec3;
 use travatar_core::config::{AppearanceVariant, AvatarConfig, LossWeights};
 use travatar_core::dataset::Dataset;
 use travatar_core::mesh::{Mesh, load_gltf, save_mesh};
 
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
+use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
-use crate::run::{RUN_VERSION, RunInfo, files};
+use crate::run::{RUN_VERSION, RunInfo, TwoStage, files, load_checkpoint};
 
 pub use objective::{Objective, StepLog};
 
 /// Created-by string of files the trainer writes.
 pub const CREATED_BY: &str = concat!("travatar-train ", env!("CARGO_PKG_VERSION"));
 
-/// The paper's model and its ablation baselines (section 5.4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The paper's model and its ablation baselines (section 5.4). The names on
+/// the command line and in run.json are `ours`, `nl`, `nl-env`, `nl-lcl` and
+/// `nl-ts`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Variant {
     /// The linear light branch.
     Ours,
@@ -67,27 +68,13 @@ pub enum Variant {
 }
 
 impl Variant {
-    /// Parses `ours`, `nl`, `nl-env`, `nl-lcl`, `nl-ts`.
-    pub fn parse(s: &str) -> Result<Variant> {
-        Ok(match s {
-            "ours" => Variant::Ours,
-            "nl" => Variant::Nl,
-            "nl-env" => Variant::NlEnv,
-            "nl-lcl" => Variant::NlLcl,
-            "nl-ts" => Variant::NlTs,
-            _ => bail!("unknown variant {s:?}: expected ours, nl, nl-env, nl-lcl or nl-ts"),
-        })
-    }
-
-    /// The name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Variant::Ours => "ours",
-            Variant::Nl => "nl",
-            Variant::NlEnv => "nl-env",
-            Variant::NlLcl => "nl-lcl",
-            Variant::NlTs => "nl-ts",
-        }
+    /// The name on the command line and in run.json.
+    pub fn name(self) -> String {
+        use clap::ValueEnum;
+        self.to_possible_value()
+            .expect("every variant has a name")
+            .get_name()
+            .to_string()
     }
 
     /// The appearance decoder of the variant.
@@ -287,93 +274,6 @@ pub struct RunState {
     pub teacher: Option<teacher::Teacher>,
 }
 
-/// A fitted run opened for inference (`eval`, `expression`, `export`).
-pub struct FittedRun {
-    /// run.json.
-    pub info: RunInfo,
-    /// The dataset, checked against the run's config and cameras.
-    pub ds: Dataset,
-    /// The model of the checkpoint, on the flex CPU device.
-    pub model: AvatarModel,
-    /// Iterations the checkpoint had done.
-    pub iteration: u64,
-}
-
-/// Opens the run in `run` with the dataset `data` (default: the run's),
-/// refusing a dataset that does not match and a broken checkpoint.
-pub fn open_fitted(run: &Path, data: Option<&Path>) -> Result<FittedRun> {
-    let info = RunInfo::load(run)?;
-    let data = data.map_or_else(|| info.dataset.clone(), Path::to_path_buf);
-    let ds =
-        Dataset::open(&data).with_context(|| format!("opening the dataset {}", data.display()))?;
-    data::check_matches(
-        &info.config,
-        &info.fingerprint.cameras,
-        &ds,
-        &format!("the run in {}", run.display()),
-    )?;
-    let path = run.join(files::CHECKPOINT);
-    let ckpt = Checkpoint::load(&path)?;
-    let (model, _) = load_checkpoint(&ckpt, &info, &Device::flex(), &path)?;
-    Ok(FittedRun {
-        info,
-        ds,
-        model,
-        iteration: ckpt.meta.iteration,
-    })
-}
-
-/// Loads a checkpoint into a freshly built model and optimizer.
-pub fn load_checkpoint(
-    ckpt: &Checkpoint,
-    info: &RunInfo,
-    device: &Device,
-    path: &std::path::Path,
-) -> Result<(AvatarModel, ModuleOptimizer)> {
-    let n_cams = info.fingerprint.cameras.len();
-    let cfg = AvatarModelConfig::from_avatar(&ckpt.meta.config, n_cams)?;
-    let bad = |m: String| anyhow::anyhow!("{}: not a usable checkpoint: {m}", path.display());
-    let model_bytes = ckpt
-        .blob("model")
-        .ok_or_else(|| bad("no model record".into()))?;
-    let record =
-        ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(model_bytes.to_vec()))
-            .map_err(|e| bad(format!("model record: {e}")))?;
-    let model = cfg.init(device).try_load_record(record).map_err(|e| {
-        bad(format!(
-            "model record does not fit the run's configuration: {e}"
-        ))
-    })?;
-    let tb = ckpt
-        .blob("template")
-        .ok_or_else(|| bad("no template".into()))?;
-    let n = ckpt.meta.config.n_mesh;
-    if tb.len() != n * 12 {
-        return Err(bad(format!(
-            "template blob has {} bytes, expected {} for {n} vertices",
-            tb.len(),
-            n * 12
-        )));
-    }
-    let tv: Vec<f32> = tb
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    let model = model.with_template(Tensor::from_data(TensorData::new(tv, [n, 3]), device));
-    let optim = AdamConfig::new().init();
-    let optim = match ckpt.blob("optimizer") {
-        Some(b) => {
-            let rec = burn::optim::OptimizerRecord::from_bytes(
-                burn::tensor::Bytes::from_bytes_vec(b.to_vec()),
-            )
-            .map_err(|e| bad(format!("optimizer record: {e}")))?;
-            optim.load_record(rec)
-        }
-        None => return Err(bad("no optimizer state".into())),
-    };
-    Ok((model, optim))
-}
-
 /// Builds the checkpoint of the current state.
 pub fn make_checkpoint(
     model: &AvatarModel,
@@ -453,7 +353,7 @@ fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState>
     let info = RunInfo {
         version: RUN_VERSION,
         preset: opts.preset.clone(),
-        variant: opts.variant.name().into(),
+        variant: opts.variant.name(),
         config: config.clone(),
         seed: opts.seed,
         dataset: ds.dir().to_path_buf(),
@@ -509,7 +409,7 @@ fn with_teacher(
         .env_dir
         .clone()
         .unwrap_or_else(teacher::default_env_dir);
-    let stage = teacher::TwoStage::new(t, &env_dir)?;
+    let stage = TwoStage::new(t, &env_dir)?;
     let loaded = teacher::Teacher::open(&stage, &info, ds, device)?;
     info.two_stage = Some(stage);
     Ok((info, Some(loaded)))

@@ -13,7 +13,6 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use crate::loss::lighting_consistency;
 use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -27,15 +26,15 @@ use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::pixel_ray;
 
 use super::FitOptions;
-use super::data::encoder_views;
 use super::sampler::Batch;
 use super::teacher::Teacher;
 use crate::checkpoint::Checkpoint;
-use crate::eval::view_direction;
+use crate::data::encoder_views;
+use crate::infer::view_direction;
 use crate::loss::{
     GanKind, LaplacianConfig, LaplacianLoss, LossInputs, LossSet, PatchDiscriminator,
     PatchDiscriminatorConfig, PatchPair, RayPair, VggLoss, VggLossConfig, discriminator_loss,
-    mask_weights, primitive_face_weight, total_loss,
+    lighting_consistency, mask_weights, primitive_face_weight, total_loss,
 };
 use crate::model::{AvatarInputs, AvatarModel, LightInput};
 use crate::render::{
@@ -411,7 +410,7 @@ impl Objective {
         let step_inputs = (light.clone(), dirs.clone());
         let out = model.forward(AvatarInputs {
             views: views.clone(),
-            light: LightInput::Mono(light),
+            light: LightInput::Grey(light),
             view_dir: dirs,
             eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
         });

@@ -2,7 +2,7 @@
 //! cameras first, then the encoder's front camera and further training
 //! cameras), each a row of ground truth | render | error (|difference| x 4),
 //! in sRGB, written to `RUN/preview/iter_NNNNNNN.png`. Renders come from the
-//! decoded primitives through the reference marcher ([`crate::eval::Renderer`]).
+//! decoded primitives through the reference marcher ([`crate::infer::Renderer`]).
 
 use std::path::Path;
 
@@ -14,8 +14,8 @@ use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::{DEFAULT_DT, MarchOptions};
 use travatar_core::scene::linear_to_srgb;
 
-use super::data::encoder_views;
-use crate::eval::{Renderer, ViewLight, plate, target_units};
+use crate::data::encoder_views;
+use crate::infer::{Renderer, ViewLight, plate, target_units};
 use crate::model::AvatarModel;
 use crate::run::{RunInfo, files};
 
@@ -75,7 +75,7 @@ pub fn write(
         let bg = plate(ds, &name, frame.index, false)?;
         let pred = r.render(
             &views,
-            ViewLight::Mono(&frame.light),
+            ViewLight::Grey(&frame.light),
             cam,
             ci,
             gain,

@@ -14,23 +14,21 @@
 //! student's targets. The student sees the captured encoder views, as at
 //! test time.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::prelude::*;
-use serde::{Deserialize, Serialize};
 use travatar_core::dataset::Dataset;
 use travatar_core::envmap::EnvLightBank;
-use travatar_core::envmap::bank::YAWS;
 use travatar_core::primitives::PrimitiveLayout;
 
-use super::data;
-use super::load_checkpoint;
+use super::Variant;
 use crate::checkpoint::Checkpoint;
+use crate::data;
 use crate::model::{AvatarInputs, AvatarModel, LightInput};
 use crate::render::{LayoutTensors, RayBatch, RenderOptions, render_batch};
-use crate::run::{RunInfo, files};
+use crate::run::{RunInfo, TwoStage, files, load_checkpoint};
 
 /// The folder of the shipped training environments (`assets/env/train`
 /// of the workspace this binary was built in; none of the test maps).
@@ -39,40 +37,6 @@ pub fn default_env_dir() -> PathBuf {
         env!("CARGO_MANIFEST_DIR"),
         "/../../assets/env/train"
     ))
-}
-
-/// What an `nl-ts` run's second stage learns from (in run.json).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TwoStage {
-    /// The first-stage run (variant `ours`).
-    pub teacher: PathBuf,
-    /// Its checkpoint's iteration when the second stage started (a resume
-    /// refuses a teacher that trained on since).
-    pub teacher_iteration: u64,
-    /// Folder of the environment maps the targets are synthesised under.
-    pub env_dir: PathBuf,
-    /// Yaws per map.
-    pub yaws: usize,
-}
-
-impl TwoStage {
-    /// The second stage of a new run from the teacher run `teacher`
-    /// (paths made absolute, so a resume from elsewhere finds them).
-    pub fn new(teacher: &Path, env_dir: &Path) -> Result<TwoStage> {
-        let what = format!("the nl-ts teacher run {}", teacher.display());
-        let ckpt =
-            Checkpoint::load(&teacher.join(files::CHECKPOINT)).with_context(|| what.clone())?;
-        let absolute = |p: &Path, what: &str| {
-            std::fs::canonicalize(p).with_context(|| format!("{what} {}", p.display()))
-        };
-        Ok(TwoStage {
-            teacher: absolute(teacher, "the nl-ts teacher run")?,
-            teacher_iteration: ckpt.meta.iteration,
-            env_dir: absolute(env_dir, "the nl-ts environment folder")?,
-            yaws: YAWS,
-        })
-    }
 }
 
 /// The loaded first stage; see the module docs.
@@ -96,7 +60,7 @@ impl Teacher {
         let dir = &stage.teacher;
         let what = format!("the nl-ts teacher run {}", dir.display());
         let info = RunInfo::load(dir).with_context(|| what.clone())?;
-        if info.variant != "ours" {
+        if info.variant != Variant::Ours.name() {
             bail!(
                 "{what} is variant {}; the first stage must be a run of --variant ours (its appearance is linear in the light, so its render under an environment is the sum of its OLAT predictions)",
                 info.variant
@@ -158,7 +122,7 @@ impl Teacher {
     ) -> Vec<f32> {
         let out = self.model.forward(AvatarInputs {
             views,
-            light: LightInput::Mono(light),
+            light: LightInput::Grey(light),
             view_dir: dirs,
             eps: None,
         });

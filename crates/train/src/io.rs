@@ -1,5 +1,6 @@
 //! Named f32 tensors in a file: the weight format of the perceptual network
-//! ([`super::vgg`]). It is the **safetensors** layout, restricted to `F32`:
+//! (VGG-16) and of the expression MLP (`expression.safetensors`). It is the
+//! **safetensors** layout, restricted to `F32`:
 //!
 //! ```text
 //! [8 bytes]  N, the header length, unsigned 64-bit little endian

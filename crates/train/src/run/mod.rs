@@ -1,5 +1,7 @@
-//! The run folder: what `travatar-train fit` writes and `eval` (and later
-//! `export`) read.
+//! The run folder: what `travatar-train fit` writes and `eval`, `export` and
+//! `expression` read. [`RunInfo`] is `run.json`; [`TwoStage`] its `nl-ts`
+//! record ([`two_stage`]); [`open_fitted`] and [`load_checkpoint`] load a
+//! run's checkpoint ([`fitted`]).
 //!
 //! ```text
 //! RUN/
@@ -13,12 +15,18 @@
 //!   preview/iter_NNNNNNN.png   ground truth | render | error, a few views
 //! ```
 
+pub mod fitted;
+pub mod two_stage;
+
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use travatar_core::config::AvatarConfig;
 
 use crate::checkpoint::DatasetFingerprint;
+
+pub use fitted::{FittedRun, load_checkpoint, open_fitted};
+pub use two_stage::TwoStage;
 
 /// File names inside a run folder.
 pub mod files {
@@ -92,7 +100,7 @@ pub struct RunInfo {
     pub created_by: String,
     /// The second stage's teacher and environments (`nl-ts` runs only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub two_stage: Option<crate::train::teacher::TwoStage>,
+    pub two_stage: Option<TwoStage>,
 }
 
 /// Current version of run.json.

@@ -1,0 +1,19 @@
+//! Inference with a trained model, shared by `eval`, `export`, `expression`
+//! and the trainer's previews and view directions:
+//!
+//! - [`renderer`]: a view of the model through the reference marcher
+//!   ([`Renderer`], [`ViewLight`], [`view_direction`]);
+//! - [`images`]: the ground truth in a camera's units ([`target_units`]) and
+//!   the background plates ([`plate`]);
+//! - [`encode`]: a frame's expression code ([`encode_frame`]);
+//! - [`frames`]: frames spread over a dataset ([`spread`]).
+
+pub mod encode;
+pub mod frames;
+pub mod images;
+pub mod renderer;
+
+pub use encode::encode_frame;
+pub use frames::spread;
+pub use images::{grey_to_rgb, plate, target_units};
+pub use renderer::{Renderer, ViewLight, view_direction};
