@@ -49,7 +49,8 @@ pub const CREATED_BY: &str = concat!("travatar-train ", env!("CARGO_PKG_VERSION"
 
 /// The paper's model and its ablation baselines (section 5.4). The names on
 /// the command line and in run.json are `ours`, `nl`, `nl-env`, `nl-lcl` and
-/// `nl-ts`.
+/// `nl-ts`; the variants' docs are also `--variant`'s help (`nl-ts`: see
+/// [`FitOptions::teacher`] and [`teacher`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Variant {
     /// The linear light branch.
@@ -62,8 +63,8 @@ pub enum Variant {
     /// NL + LCL: NL with a lighting consistency loss.
     NlLcl,
     /// NL + TS: NL trained in two stages: the second on what a first-stage
-    /// OLAT model (a finished `ours` run, [`FitOptions::teacher`])
-    /// renders under environments ([`teacher`]).
+    /// OLAT model (a finished `ours` run, `--teacher`) renders under
+    /// environments.
     NlTs,
 }
 
@@ -105,8 +106,8 @@ pub struct FitOptions {
     /// For the first `warmup` iterations only the appearance decoder, the
     /// colour calibration and the background learn (geometry frozen): with
     /// the starting grey colours, the photometric gradient of the geometry
-    /// is noise, which Adam turns into lr-sized steps and the head drifted
-    /// off the subject and went transparent (measured on the small preset).
+    /// is noise, which Adam turns into lr-sized steps that move the head off
+    /// the subject and make it transparent (measured on the small preset).
     pub warmup: u64,
     /// Continue the run in `out`.
     pub resume: bool,
