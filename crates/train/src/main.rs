@@ -53,7 +53,7 @@ enum Command {
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
-        /// ours, or one of the paper's ablation baselines (nl, nl-env, nl-lcl, nl-ts).
+        /// ours, or one of the paper's ablation baselines.
         #[arg(long, value_enum, default_value_t = Variant::Ours)]
         variant: Variant,
         /// nl-ts: the first-stage run (a finished --variant ours run on the

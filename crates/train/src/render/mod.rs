@@ -4,7 +4,7 @@
 //! | module | job |
 //! |---|---|
 //! | [`compose`] | posed mesh + transform deltas -> primitives, in burn ops (core's rules) |
-//! | [`march`] | the ray-march op: core's `render_rays` forward, `backward_rays` backward |
+//! | [`march`](mod@march) | the ray-march op: core's `render_rays` forward, `backward_rays` backward |
 //! | [`image`] | calibration, composite over the background, grey, clip |
 //! | [`rays`] | stratified seeded pixel sampling, world rays, targets, plates |
 //! | [`batch`] | [`render_batch`]: model outputs -> recorded colour per ray |
