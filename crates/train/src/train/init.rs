@@ -1,7 +1,7 @@
 //! Initialisation of a run (paper section 4.4: "We fit a base mesh on the
 //! first frame for initialization"): the template placed on the subject of
-//! the first frame, and the model's pose head zeroed so that the decoded mesh
-//! starts exactly there.
+//! the first frame (the model is then started on it by
+//! [`super::model_init`]).
 //!
 //! The template is the dataset's `template.glb` (millimetres, head space:
 //! facing +z, y up), or a head-sized procedural ellipsoid with about

@@ -1,0 +1,289 @@
+//! A run's training state: set up for a new run (template placed, config
+//! from the preset and overrides, `nl-ts` teacher checked), loaded for an
+//! exact resume, and saved as a checkpoint.
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::prelude::*;
+use travatar_core::config::{AvatarConfig, LossWeights};
+use travatar_core::dataset::Dataset;
+use travatar_core::mesh::{Mesh, load_gltf, save_mesh};
+
+use super::model_init::{init_opacity, template_tensor, zero_pose_head};
+use super::teacher;
+use super::{CREATED_BY, FitOptions, Variant, init};
+use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
+use crate::data;
+use crate::model::{AvatarModel, AvatarModelConfig};
+use crate::run::{RUN_VERSION, RunInfo, TwoStage, files, load_checkpoint};
+
+fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarConfig> {
+    let preset = AvatarConfig::preset(&opts.preset)?;
+    let mut c = data::config_for(preset, ds, n_mesh);
+    c.appearance = opts.variant.appearance();
+    if let Some(lr) = opts.lr {
+        c.lr = lr;
+    }
+    for w in &opts.weights {
+        set_weight(&mut c.loss, w)?;
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+/// Applies one `NAME=VALUE` override of `--weight`.
+fn set_weight(w: &mut LossWeights, spec: &str) -> Result<()> {
+    let (name, value) = spec
+        .split_once('=')
+        .with_context(|| format!("--weight {spec:?}: expected NAME=VALUE"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+        .with_context(|| format!("--weight {spec:?}: the value must be a non-negative number"))?;
+    let slot = match name.trim() {
+        "l1" => &mut w.l1,
+        "vgg" => &mut w.vgg,
+        "gan" => &mut w.gan,
+        "laplacian" => &mut w.laplacian,
+        "prim_rt" => &mut w.prim_rt,
+        "volume" => &mut w.volume,
+        "kld" => &mut w.kld,
+        "pose" => &mut w.pose,
+        other => bail!(
+            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume, kld or pose)"
+        ),
+    };
+    *slot = v;
+    Ok(())
+}
+
+/// Everything a run needs, set up for a new run or loaded for a resume.
+pub struct RunState {
+    /// run.json.
+    pub info: RunInfo,
+    /// The placed template (world mm).
+    pub template: Mesh,
+    /// The model.
+    pub model: AvatarModel,
+    /// The optimizer.
+    pub optim: ModuleOptimizer,
+    /// Iterations completed.
+    pub iteration: u64,
+    /// The `nl-ts` first stage.
+    pub teacher: Option<teacher::Teacher>,
+}
+
+/// Builds the checkpoint of the current state.
+pub fn make_checkpoint(
+    model: &AvatarModel,
+    optim: &ModuleOptimizer,
+    info: &RunInfo,
+    iteration: u64,
+    extra: Vec<(String, Vec<u8>)>,
+) -> Result<Checkpoint> {
+    let template: Vec<u8> = model
+        .template
+        .clone()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("template data: {e:?}"))?
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let model_bytes = model
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| anyhow::anyhow!("serialising the model: {e}"))?;
+    let optim_bytes = optim
+        .into_bytes()
+        .map_err(|e| anyhow::anyhow!("serialising the optimizer: {e}"))?;
+    let mut blobs = vec![
+        ("model".to_string(), model_bytes.to_vec()),
+        ("optimizer".to_string(), optim_bytes.to_vec()),
+        ("template".to_string(), template),
+    ];
+    blobs.extend(extra);
+    Ok(Checkpoint {
+        meta: CheckpointMeta {
+            iteration,
+            config: info.config.clone(),
+            dataset: info.fingerprint.clone(),
+            rng: RngState {
+                algorithm: "chacha8, stream per iteration and per epoch".into(),
+                seed: info.seed,
+                next_iteration: iteration,
+            },
+            blobs: Vec::new(),
+            created_by: CREATED_BY.into(),
+        },
+        blobs,
+    })
+}
+
+/// Sets up a new run in `opts.out` (refusing one that holds a run).
+pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
+    let out = &opts.out;
+    if out.join(files::CHECKPOINT).exists() || out.join(files::RUN).exists() {
+        bail!(
+            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let preset = AvatarConfig::preset(&opts.preset)?;
+    let (mesh, source) = init::template_mesh(ds, preset.n_mesh)?;
+    let mut config = avatar_for(opts, ds, mesh.n_vertices())?;
+    let all: Vec<String> = ds.rig().cameras.iter().map(|c| c.name.clone()).collect();
+    let candidates = match &ds.manifest().split {
+        Some(s) => s.train.clone(),
+        None => all,
+    };
+    let encoder = data::encoder_cameras(ds.rig(), &candidates)?;
+    let (train, held, split_source) = data::split_cameras(ds, &encoder);
+    if train.is_empty() {
+        bail!("dataset {}: no training cameras", ds.dir().display());
+    }
+    let front = ds.rig().camera(&encoder[0]).unwrap();
+    let placed = init::place_template(ds, mesh, source, front)?;
+    config.radiance_per_light = init::radiance_per_light(ds, &train)?;
+    save_mesh(&placed.mesh, &out.join(files::TEMPLATE))?;
+    let info = RunInfo {
+        version: RUN_VERSION,
+        preset: opts.preset.clone(),
+        variant: opts.variant.name(),
+        config: config.clone(),
+        seed: opts.seed,
+        dataset: ds.dir().to_path_buf(),
+        fingerprint: data::fingerprint(ds)?,
+        train_cameras: train,
+        held_out_cameras: held,
+        split_source,
+        encoder_cameras: encoder,
+        template: placed.fit.clone(),
+        created_by: CREATED_BY.into(),
+        two_stage: None,
+    };
+    let (info, teacher) = with_teacher(opts, info, ds, device)?;
+    info.save(out)?;
+    device.seed(opts.seed);
+    let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
+    let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
+    let model = init_opacity(zero_pose_head(mc.init(device)), config.n_prim)
+        .with_template(template_tensor(&tv, device));
+
+    Ok(RunState {
+        info,
+        template: placed.mesh,
+        model,
+        optim: AdamConfig::new().init(),
+        iteration: 0,
+        teacher,
+    })
+}
+
+/// A new run's `nl-ts` second stage: its teacher opened and checked
+/// against the run and recorded in `info` (before anything is written, so
+/// a bad teacher leaves no half-made run). Refuses `--teacher` /
+/// `--env-dir` for other variants and `nl-ts` without a teacher.
+fn with_teacher(
+    opts: &FitOptions,
+    mut info: RunInfo,
+    ds: &Dataset,
+    device: &Device,
+) -> Result<(RunInfo, Option<teacher::Teacher>)> {
+    if opts.variant != Variant::NlTs {
+        if opts.teacher.is_some() || opts.env_dir.is_some() {
+            bail!("--teacher and --env-dir are for --variant nl-ts only");
+        }
+        return Ok((info, None));
+    }
+    let Some(t) = &opts.teacher else {
+        bail!(
+            "--variant nl-ts trains its second stage from a first-stage run: pass --teacher RUN, a finished `travatar-train fit --variant ours` run on the same dataset"
+        );
+    };
+    let env_dir = opts
+        .env_dir
+        .clone()
+        .unwrap_or_else(teacher::default_env_dir);
+    let stage = TwoStage::new(t, &env_dir)?;
+    let loaded = teacher::Teacher::open(&stage, &info, ds, device)?;
+    info.two_stage = Some(stage);
+    Ok((info, Some(loaded)))
+}
+
+/// Loads the run in `opts.out` for a resume, refusing a dataset that differs.
+pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
+    let out = &opts.out;
+    let info = RunInfo::load(out)?;
+    let fp = data::fingerprint(ds)?;
+    data::check_matches(
+        &info.config,
+        &info.fingerprint.cameras,
+        ds,
+        &format!("the run in {}", out.display()),
+    )?;
+    if fp != info.fingerprint {
+        bail!(
+            "dataset {} is not the one the run in {} was fitted on (fingerprint {} with {} frames, the run's is {} with {} frames); an exact resume needs the same data",
+            ds.dir().display(),
+            out.display(),
+            fp.hash,
+            fp.frames,
+            info.fingerprint.hash,
+            info.fingerprint.frames
+        );
+    }
+    if let Some(lr) = opts.lr
+        && lr != info.config.lr
+    {
+        bail!(
+            "the run in {} trains with lr {}, not {lr}: an exact resume keeps the learning rate (leave --lr out)",
+            out.display(),
+            info.config.lr
+        );
+    }
+    if info.preset != opts.preset || info.variant != opts.variant.name() {
+        bail!(
+            "the run in {} is preset {} variant {}, not {} {}: resume it with the same --preset and --variant",
+            out.display(),
+            info.preset,
+            info.variant,
+            opts.preset,
+            opts.variant.name()
+        );
+    }
+    let path = out.join(files::CHECKPOINT);
+    let ckpt = Checkpoint::load(&path)?;
+    if ckpt.meta.dataset != info.fingerprint || ckpt.meta.config != info.config {
+        bail!(
+            "{}: the checkpoint does not belong to the run described by {} (config or dataset differ)",
+            path.display(),
+            out.join(files::RUN).display()
+        );
+    }
+    let (model, optim) = load_checkpoint(&ckpt, &info, device, &path)?;
+    let template = load_gltf(&out.join(files::TEMPLATE))?;
+    if opts.teacher.is_some() || opts.env_dir.is_some() {
+        bail!(
+            "--teacher and --env-dir start an nl-ts run; a resume uses the run's own (leave them out)"
+        );
+    }
+    let teacher = match &info.two_stage {
+        Some(stage) => Some(teacher::Teacher::open(stage, &info, ds, device)?),
+        None => None,
+    };
+    Ok(RunState {
+        info,
+        template,
+        model,
+        optim,
+        iteration: ckpt.meta.iteration,
+        teacher,
+    })
+}
