@@ -182,3 +182,21 @@ fn bad_input_exits_non_zero_naming_the_file() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+#[test]
+#[cfg(unix)] // "No such file or directory" is the Unix wording
+fn missing_env_prints_the_os_error_once() {
+    let missing = std::env::temp_dir().join("travatar-capture-no-such-map.exr");
+    let out = lights(&["--env", missing.to_str().unwrap(), "--rig", RIG]);
+    assert!(!out.status.success(), "a missing map succeeded");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("travatar-capture-no-such-map.exr"),
+        "{stderr}"
+    );
+    assert_eq!(
+        stderr.matches("No such file or directory").count(),
+        1,
+        "{stderr}"
+    );
+}

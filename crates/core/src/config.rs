@@ -198,7 +198,7 @@ impl AvatarConfig {
     /// default for a coarse template; the trainer sets it from the template it
     /// loads. Adam's lr is 1e-3, not the paper's 1e-4: at 1e-4 the colours of
     /// a small fit had barely moved after 1000 steps, and the demo avatar
-    /// (1e-3, 5000 steps) met the targets (assets/demo/README.md).
+    /// (1e-3, 5000 steps) meets the targets recorded in assets/demo/README.md.
     pub fn small() -> Self {
         AvatarConfig {
             n_mesh: 2000,

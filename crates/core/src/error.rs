@@ -11,13 +11,16 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    ///
+    /// The operating system's error is part of the message and is not
+    /// chained ([`std::error::Error::source`] is `None`), so both `{}` and a
+    /// chain printer such as anyhow's `{:#}` show it exactly once.
+    #[error("{}: {error}", path.display())]
     Io {
-        /// The file.
+        /// The file (or folder) the operation was on.
         path: PathBuf,
-        /// The operating system's error (printed in the message, so not
-        /// chained as a source: `{:#}` would print it twice).
-        source: std::io::Error,
+        /// The operating system's error.
+        error: std::io::Error,
     },
     /// A file was read but its content is wrong.
     #[error("{}: {message}", path.display())]
@@ -34,10 +37,10 @@ pub enum Error {
 
 impl Error {
     /// An [`Error::Io`] for `path`.
-    pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
+    pub fn io(path: impl AsRef<Path>, error: std::io::Error) -> Self {
         Error::Io {
             path: path.as_ref().to_path_buf(),
-            source,
+            error,
         }
     }
 
@@ -52,5 +55,37 @@ impl Error {
     /// An [`Error::Invalid`].
     pub fn invalid(message: impl Into<String>) -> Self {
         Error::Invalid(message.into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error and its causes joined with ": ", as anyhow's `{:#}` prints them.
+    fn chain(e: &dyn std::error::Error) -> String {
+        let mut parts = vec![e.to_string()];
+        let mut cause = e.source();
+        while let Some(c) = cause {
+            parts.push(c.to_string());
+            cause = c.source();
+        }
+        parts.join(": ")
+    }
+
+    #[test]
+    fn io_error_prints_the_os_message_once() {
+        let path = std::env::temp_dir().join("travatar-core-no-such-file.exr");
+        let os = std::fs::read(&path).unwrap_err();
+        let os_message = os.to_string();
+        let e = crate::io::read(&path).unwrap_err();
+        assert!(matches!(e, Error::Io { .. }), "{e:?}");
+        let chained = chain(&e);
+        assert_eq!(chained.matches(&os_message).count(), 1, "{chained}");
+        assert!(
+            chained.contains("travatar-core-no-such-file.exr"),
+            "{chained}"
+        );
+        assert_eq!(e.to_string(), chained, "the message is self-contained");
     }
 }

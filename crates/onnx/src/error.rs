@@ -126,9 +126,18 @@ pub enum Error {
     /// A model metadata key was given twice.
     #[error("model metadata key '{0}' is given twice")]
     DuplicateMetadata(String),
-    /// Bytes that do not decode as an ONNX `ModelProto`.
+    /// Bytes that do not decode as an ONNX `ModelProto`. The protobuf
+    /// decoder's error is part of the message and is not chained
+    /// ([`std::error::Error::source`] is `None`), so a chain printer such as
+    /// anyhow's `{:#}` shows it once.
     #[error("not an ONNX model: {0}")]
-    Decode(#[from] prost::DecodeError),
+    Decode(prost::DecodeError),
+}
+
+impl From<prost::DecodeError> for Error {
+    fn from(e: prost::DecodeError) -> Self {
+        Error::Decode(e)
+    }
 }
 
 fn list(problems: &[Problem]) -> String {

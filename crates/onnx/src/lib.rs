@@ -50,7 +50,6 @@
 mod error;
 mod graph;
 mod model;
-#[allow(missing_docs)]
 pub mod proto;
 
 pub use error::{Error, Problem};

@@ -387,6 +387,9 @@ fn rename_rules() {
 fn decode_rejects_garbage() {
     let e = decode(&[0x0a, 0xff, 0xff]).unwrap_err();
     assert!(e.to_string().starts_with("not an ONNX model"), "{e}");
+    // The decoder's reason is in the message and not chained again.
+    assert!(e.to_string().len() > "not an ONNX model: ".len(), "{e}");
+    assert!(std::error::Error::source(&e).is_none(), "{e:?}");
 }
 
 #[test]

@@ -24,6 +24,13 @@
 //! - [`stage`]: all of it set up once, posing and shooting a frame;
 //! - [`capture`]: a whole run written through the dataset writer;
 //! - [`preset`], [`preview`], [`noise`]: sizes, contact sheets, noise.
+//!
+//! Two examples of the crate look at the stage from outside the tests:
+//! `cargo run -p travatar-capture --example stage_timing` prints how long
+//! each part takes (setup, transport, shading, rasterising, a shot) for the
+//! tiny and small presets, and `cargo run -p travatar-capture --example
+//! expression_sheet [OUT.png]` draws every predefined expression
+//! (`target/expression_sheet.png` by default).
 
 pub mod blendshapes;
 pub mod bvh;

@@ -55,7 +55,11 @@ pub fn visibility(
         .collect()
 }
 
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the per-light body of `visibility`'s parallel loop: the mesh, the light, the \
+              mesh's bounding sphere, the map size and two per-thread scratch buffers"
+)]
 fn light_visibility(
     positions: &[Vec3],
     normals: &[Vec3],

@@ -244,97 +244,9 @@ pub fn white(light: &[f32]) -> LightVector {
 }
 
 #[cfg(test)]
-mod timing {
-    use super::*;
-    use crate::synth::preset::{Preset, default_env_dir};
-    #[test]
-    #[ignore]
-    fn time_parts() {
-        for preset in [Preset::Tiny, Preset::Small] {
-            let c = SynthConfig::new(preset, 0, &default_env_dir());
-            let t = std::time::Instant::now();
-            let stage = Stage::new(&c).unwrap();
-            eprintln!(
-                "{preset:?} setup {:?} threads {}",
-                t.elapsed(),
-                rayon::current_num_threads()
-            );
-            let w = vec![0.0; stage.template.morph_targets.len()];
-            let t = std::time::Instant::now();
-            let positions = stage.positions(&w, &Pose::IDENTITY);
-            let normals = vertex_normals(&positions, &stage.template.triangles, &stage.weld);
-            let tr = Transport::compute(
-                &positions,
-                &normals,
-                &stage.template.triangles,
-                &stage.emitters,
-                stage.shadow_res,
-            );
-            eprintln!("transport {:?} entries {}", t.elapsed(), tr.len());
-            let posed = Posed {
-                positions,
-                normals,
-                transport: tr,
-            };
-            let l = white(&vec![0.05; stage.emitters.len()]);
-            let t = std::time::Instant::now();
-            let _ = posed.transport.shade(
-                &posed.positions,
-                &posed.normals,
-                &stage.shininess,
-                &stage.eyes,
-                &l,
-            );
-            eprintln!("shade {:?}", t.elapsed());
-            let t = std::time::Instant::now();
-            let _ = stage.foregrounds(&posed, &l);
-            eprintln!("shade+raster {:?}", t.elapsed());
-            let t = std::time::Instant::now();
-            let _ = stage.shoot(&posed, &l);
-            eprintln!("shoot {:?}", t.elapsed());
-        }
-    }
-}
-
-#[cfg(test)]
 mod rig_tests {
     #[test]
     fn shipped_rig_is_the_generated_stage() {
         assert_eq!(super::stage_rig(), travatar_core::rig::stage::lightstage());
-    }
-}
-
-#[cfg(test)]
-mod look {
-    use super::*;
-    use crate::synth::performance::EXPRESSIONS;
-    use crate::synth::preset::{Preset, default_env_dir};
-    /// Writes /tmp/expressions.png: every predefined expression, front camera.
-    #[test]
-    #[ignore]
-    fn expression_sheet() {
-        let mut c = SynthConfig::new(Preset::Small, 0, &default_env_dir());
-        c.cameras = vec!["400001".into(), "400111".into()];
-        c.long_side = 256;
-        let stage = Stage::new(&c).unwrap();
-        let light = white(&vec![0.08; stage.emitters.len()]);
-        let mut images = Vec::new();
-        for (_, pairs) in EXPRESSIONS {
-            let mut w = vec![0.0; stage.template.morph_targets.len()];
-            for (n, v) in pairs.iter() {
-                w[crate::synth::blendshapes::index(n).unwrap()] = *v;
-            }
-            let posed = stage.pose(&w, &Pose::IDENTITY);
-            let shot = stage.shoot(&posed, &light);
-            images.push(shot.images[0].clone());
-            images.push(shot.images[1].clone());
-        }
-        let tiles: Vec<_> = images.iter().map(|i| (i, 0.5f32)).collect();
-        crate::synth::preview::contact_sheet(
-            &tiles,
-            10,
-            std::path::Path::new("/tmp/expressions.png"),
-        )
-        .unwrap();
     }
 }

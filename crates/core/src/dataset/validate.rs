@@ -162,10 +162,10 @@ pub(crate) fn check_images(need: &Need<'_>) -> Result<()> {
             let cam = &need.rig.cameras[it.camera];
             let why = match probe(&path) {
                 Ok(info) => misfit(&info, cam, format)?,
-                Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+                Err(Error::Io { error, .. }) if error.kind() == std::io::ErrorKind::NotFound => {
                     "missing".to_string()
                 }
-                Err(Error::Io { source, .. }) => format!("cannot be read: {source}"),
+                Err(Error::Io { error, .. }) => format!("cannot be read: {error}"),
                 Err(e) => e.to_string(),
             };
             Some((i, why))

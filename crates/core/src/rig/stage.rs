@@ -341,7 +341,10 @@ impl Mount {
 /// An OpenCV camera at `centre` looking at `target`, with image up as close
 /// to `up` as possible (camera y = down). `up` must not be parallel to the
 /// viewing direction.
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a camera's full description: name, image size, intrinsics, pose and sensor kind"
+)]
 pub fn look_at(
     name: &str,
     width: u32,

@@ -1,6 +1,6 @@
 //! A small generated dataset for the dataset tests.
 
-#![allow(dead_code)] // each test file uses part of it
+#![allow(dead_code, reason = "each test file uses part of it")]
 
 use std::path::{Path, PathBuf};
 use travatar_core::dataset::{

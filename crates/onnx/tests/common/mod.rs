@@ -3,7 +3,7 @@
 //! reference outputs). `checker.rs` runs ONNX's checker over every case's
 //! model; `ort.rs` runs every case through ONNX Runtime.
 
-#![allow(dead_code)]
+#![allow(dead_code, reason = "`checker.rs` and `ort.rs` each use part of it")]
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
