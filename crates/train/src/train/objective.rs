@@ -25,9 +25,9 @@ use travatar_core::mesh::Mesh;
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::pixel_ray;
 
-use super::FitOptions;
 use super::sampler::Batch;
 use super::teacher::Teacher;
+use super::{FitOptions, Variant};
 use crate::checkpoint::Checkpoint;
 use crate::data::encoder_views;
 use crate::infer::view_direction;
@@ -215,7 +215,7 @@ impl Objective {
         if poses.is_some() {
             names.push("pose");
         }
-        let lcl = info.variant == "nl-lcl";
+        let lcl = info.variant == Variant::NlLcl.name();
         if lcl {
             names.push("lcl");
         }
