@@ -1,6 +1,6 @@
 // travatar: screen-tile binning of one avatar's primitives for one view, the
 // marcher's acceleration structure (raymarch.wgsl reads it). Three passes:
-// `count` (per primitive: the 16 x 16-pixel tiles its projected box covers,
+// `count` (per primitive: the TILE x TILE-pixel tiles its projected box covers,
 // counted with atomics), `scan` (one workgroup: exclusive prefix sum of the
 // counts into offsets; the counts become fill cursors) and `fill` (per
 // primitive: its index into each covered tile's range). The order inside a
@@ -9,29 +9,7 @@
 // capacity and its rays take every primitive as a candidate (still marched
 // in windows, see raymarch.wgsl).
 
-struct March {
-    clip_from_model: mat4x4<f32>,
-    model_from_view: mat4x4<f32>,
-    view_from_clip: mat4x4<f32>,
-    origin: vec4<f32>,
-    viewport: vec4<f32>,
-    n_prim: u32,
-    m: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    dt: f32,
-    capacity: u32,
-    max_hits: u32,
-    _pad1: u32,
-}
-
-struct Prim {
-    row0: vec4<f32>,
-    row1: vec4<f32>,
-    row2: vec4<f32>,
-    lo: vec4<f32>,
-    hi: vec4<f32>,
-}
+#import travatar::types::{March, Prim, TILE}
 
 @group(0) @binding(0) var<uniform> u: March;
 @group(0) @binding(1) var<storage, read_write> counts: array<atomic<u32>>;
@@ -39,8 +17,6 @@ struct Prim {
 @group(0) @binding(3) var<storage, read_write> list: array<u32>;
 @group(0) @binding(4) var<storage, read_write> rects: array<vec4<u32>>;
 @group(1) @binding(0) var<storage, read> prims: array<Prim>;
-
-const TILE: f32 = 16.0;
 
 // Inclusive tile rectangle (x0, y0, x1, y1) of primitive p; x0 > x1 when empty.
 fn tile_rect(p: u32) -> vec4<u32> {
@@ -71,8 +47,9 @@ fn tile_rect(p: u32) -> vec4<u32> {
         return vec4<u32>(0u, 0u, u.tiles_x - 1u, u.tiles_y - 1u);
     }
     // One pixel of slack against rounding.
-    let a = floor((mn - 1.0) / TILE);
-    let b = floor((mx + 1.0) / TILE);
+    let tile = f32(TILE);
+    let a = floor((mn - 1.0) / tile);
+    let b = floor((mx + 1.0) / tile);
     if b.x < 0.0 || b.y < 0.0 || a.x > last.x || a.y > last.y {
         return vec4<u32>(1u, 1u, 0u, 0u);
     }

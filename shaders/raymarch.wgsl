@@ -17,7 +17,7 @@
 //   A += c; the ray ends at A = 1.
 // The scene's depth buffer (reverse-z) ends the ray where an opaque surface is.
 //
-// Candidates come from the screen tiles (16 x 16 pixels) built by bin.wgsl,
+// Candidates come from the screen tiles (TILE x TILE pixels) built by bin.wgsl,
 // or from every primitive where a tile's list overflowed. A ray is marched
 // in windows of samples, each holding at most `u.max_hits` candidates
 // (MAX_HITS, 64, unless lowered for tests): one pass over the candidates
@@ -41,37 +41,11 @@
 // samples a ray really has: one pass over its candidates per window, over
 // only the positions still holding a sample to come, with no loop nested in
 // the scan; and per sample only the primitives holding it. Never "every
-// primitive at every step", which is what the old fallback did and what
-// lavapipe cut short (demo_head(16, 4): 256 primitives per step, out of
-// budget ~250 steps into the cube).
+// primitive at every step": lavapipe cuts that short (demo_head(16, 4): 256
+// primitives per step runs out of budget ~250 steps into the cube).
 
-struct March {
-    clip_from_model: mat4x4<f32>,
-    model_from_view: mat4x4<f32>,
-    view_from_clip: mat4x4<f32>,
-    // Camera centre in model space (w unused).
-    origin: vec4<f32>,
-    // Viewport origin and size in target pixels.
-    viewport: vec4<f32>,
-    n_prim: u32,
-    m: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    dt: f32,
-    capacity: u32,
-    // Most candidates a window holds, 1..=MAX_HITS.
-    max_hits: u32,
-    _pad1: u32,
-}
-
-// y = (dot(row0.xyz, x) + row0.w, ...); lo/hi: the padded model-space box.
-struct Prim {
-    row0: vec4<f32>,
-    row1: vec4<f32>,
-    row2: vec4<f32>,
-    lo: vec4<f32>,
-    hi: vec4<f32>,
-}
+#import travatar::types::{March, Prim, TILE}
+#import bevy_core_pipeline::fullscreen_vertex_shader::FullscreenVertexOutput
 
 @group(0) @binding(0) var<uniform> u: March;
 #ifdef MULTISAMPLED
@@ -84,23 +58,9 @@ struct Prim {
 @group(2) @binding(0) var<storage, read> tile_offsets: array<u32>;
 @group(2) @binding(1) var<storage, read> tile_list: array<u32>;
 
-const TILE: u32 = 16u;
 // Set by the pipeline (prepare.rs, MAX_HITS).
 const MAX_HITS: u32 = #{MAX_HITS}u;
 const FAR: f32 = 3.0e38;
-
-struct Vout {
-    @builtin(position) pos: vec4<f32>,
-}
-
-@vertex
-fn vertex(@builtin(vertex_index) i: u32) -> Vout {
-    // One triangle covering the viewport.
-    let uv = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u));
-    var o: Vout;
-    o.pos = vec4<f32>(uv * 2.0 - 1.0, 0.0, 1.0);
-    return o;
-}
 
 fn safe_recip(d: vec3<f32>) -> vec3<f32> {
     var r: vec3<f32>;
@@ -126,9 +86,9 @@ fn slab(o: vec3<f32>, inv: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> vec2<f32>
 fn local(p: u32, x: vec3<f32>) -> vec3<f32> {
     let q = prims[p];
     return vec3<f32>(
-        dot(q.row0.xyz, x) + q.row0.w,
-        dot(q.row1.xyz, x) + q.row1.w,
-        dot(q.row2.xyz, x) + q.row2.w,
+        dot(q.map_x.xyz, x) + q.map_x.w,
+        dot(q.map_y.xyz, x) + q.map_y.w,
+        dot(q.map_z.xyz, x) + q.map_z.w,
     );
 }
 
@@ -432,10 +392,10 @@ fn visit_crowded(s: f32) -> bool {
 }
 
 @fragment
-fn fragment(in: Vout) -> @location(0) vec4<f32> {
+fn fragment(in: FullscreenVertexOutput) -> @location(0) vec4<f32> {
     acc_rgb = vec3<f32>(0.0);
     acc_a = 0.0;
-    let px = in.pos.xy - u.viewport.xy;
+    let px = in.position.xy - u.viewport.xy;
     let ndc = vec2<f32>(px.x / u.viewport.z * 2.0 - 1.0, 1.0 - px.y / u.viewport.w * 2.0);
     let pv = u.view_from_clip * vec4<f32>(ndc, 1.0, 1.0);
     let dir = normalize((u.model_from_view * vec4<f32>(pv.xyz / pv.w, 0.0)).xyz);
@@ -448,7 +408,7 @@ fn fragment(in: Vout) -> @location(0) vec4<f32> {
         return vec4<f32>(0.0);
     }
     // The opaque scene: reverse-z depth 0 is infinitely far.
-    let d = textureLoad(depth_tex, vec2<i32>(in.pos.xy), 0);
+    let d = textureLoad(depth_tex, vec2<i32>(in.position.xy), 0);
     if d > 0.0 {
         let ph = u.view_from_clip * vec4<f32>(ndc, d, 1.0);
         let pm = (u.model_from_view * vec4<f32>(ph.xyz / ph.w, 1.0)).xyz;

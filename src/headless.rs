@@ -5,7 +5,7 @@
 //! pixels to the main world through shared memory ([`CaptureSink`]), since
 //! the world is gone after `App::run` returns.
 
-use crate::render::prepare::MarchStats;
+use crate::render::stats::MarchStats;
 use bevy::prelude::*;
 use bevy::render::render_asset::RenderAssets;
 use bevy::render::render_resource::{
@@ -248,7 +248,13 @@ pub fn headless_app_with(assets: Option<&std::path::Path>, log: bool) -> App {
         let dir = std::env::temp_dir().join("travatar-xdg");
         let _ = std::fs::create_dir_all(&dir);
         // SAFETY: set before any thread of the app starts.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+        #[allow(
+            unsafe_code,
+            reason = "set_var is unsafe in edition 2024; no other thread runs yet"
+        )]
+        unsafe {
+            std::env::set_var("XDG_RUNTIME_DIR", dir)
+        };
     }
     let mut app = App::new();
     let mut asset = AssetPlugin::default();

@@ -492,3 +492,38 @@ fn two_avatars_and_two_cameras_render_in_one_app() {
         );
     }
 }
+
+#[test]
+fn a_new_frame_of_the_same_size_is_written_into_the_avatars_buffers() {
+    use bevy::render::RenderApp;
+    use travatar::render::upload::UploadStats;
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (first, second) = (demo_head(16, 4, 1).unwrap(), demo_head(16, 4, 7).unwrap());
+    assert_eq!(first.head_pose, second.head_pose);
+    let cam = demo_camera(96, 80);
+    let bg = second.background.unwrap();
+    let mut app = app();
+    let image = target(&mut app, cam.width, cam.height);
+    let sink = spawn_camera(&mut app, &cam, image, bg, 0);
+    let avatar = spawn_avatar(&mut app, &first);
+    finish_plugins(&mut app);
+    frames_when(&mut app, std::slice::from_ref(&sink), TIMEOUT, |f| {
+        f.avatar_draws == 1
+    });
+    let (frame, _) = AvatarPrimitives::from_scene(&second).unwrap();
+    app.world_mut().entity_mut(avatar).insert(frame);
+    let got = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
+    let want = reference(&second, &cam, &Background::Color(bg));
+    let (mean, max) = diff(&got.to_linear_rgb().unwrap(), &want.image);
+    eprintln!("the second frame: mean {mean:.2e}, max {max:.2e}");
+    assert!(mean < MEAN_TOL && max < MAX_TOL, "mean {mean}, max {max}");
+    let stats = *app.sub_app(RenderApp).world().resource::<UploadStats>();
+    assert_eq!(
+        stats,
+        UploadStats {
+            rewrites: 1,
+            allocations: 1
+        },
+        "the second frame should reuse the first one's buffers"
+    );
+}

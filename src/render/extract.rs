@@ -2,7 +2,7 @@
 //!
 //! Only an `Arc` of the frame and the placement are copied; whether the frame
 //! changed (a new `Arc`) is decided at upload time
-//! ([`super::prepare::upload_avatars`]), so a frame is uploaded once per change.
+//! ([`super::upload::upload_avatars`]), so a frame is uploaded once per change.
 
 use super::MarchLimits;
 use crate::avatar::{AvatarFrame, AvatarPrimitives};

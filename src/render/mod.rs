@@ -4,12 +4,19 @@
 //!
 //! Schedule placement:
 //! - `ExtractSchedule`: [`extract::extract_avatars`], [`extract::extract_limits`];
-//! - `Render`: [`prepare::enable_depth_sampling`] (`PrepareViews`),
-//!   [`prepare::reset_stats`] (`Prepare`), [`prepare::upload_avatars`]
-//!   (`PrepareResources`), [`prepare::prepare_views`] (`PrepareBindGroups`);
+//! - `Render`: [`view::enable_depth_sampling`] (`PrepareViews`),
+//!   [`pipeline::specialize_march_pipelines`] (`Queue`),
+//!   [`stats::reset_stats`] (`Prepare`), [`upload::upload_avatars`] then
+//!   [`view::prepare_march_uniforms`] (`PrepareResources`),
+//!   [`view::prepare_march_bind_groups`] (`PrepareBindGroups`);
 //! - `Core3d`: [`pass::march_pass`] in `Core3dSystems::MainPass`, after
 //!   `main_opaque_pass_3d` (so the opaque depth is final) and before
 //!   `main_transparent_pass_3d`.
+//!
+//! The GPU caches (pipelines, avatar buffers, uniforms, tile buffers) are
+//! GPU resources (`init_gpu_resource`), made again when the device is
+//! recovered. The shaders live in the top-level `shaders/` folder and share
+//! one `travatar::types` module ([`shaders`]).
 //!
 //! Several avatars in one view are drawn one after the other, far to near
 //! (distance from the camera to each avatar's bounds centre), each blended
@@ -19,20 +26,17 @@
 
 pub mod extract;
 pub mod pass;
-pub mod prepare;
+pub mod pipeline;
+pub mod shaders;
+pub mod stats;
+pub mod upload;
+pub mod view;
 
-use bevy::asset::io::embedded::EmbeddedAssetRegistry;
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
 use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::prelude::*;
 use bevy::render::render_resource::SpecializedRenderPipelines;
-use bevy::render::{ExtractSchedule, Render, RenderApp, RenderStartup, RenderSystems};
-use std::path::{Path, PathBuf};
-
-/// Asset path of the marcher (embedded in the crate).
-pub const MARCH_SHADER_PATH: &str = "embedded://travatar/shaders/raymarch.wgsl";
-/// Asset path of the tile binning (embedded in the crate).
-pub const BIN_SHADER_PATH: &str = "embedded://travatar/shaders/bin.wgsl";
+use bevy::render::{ExtractSchedule, GpuResourceAppExt, Render, RenderApp, RenderSystems};
 
 /// Limits of the marcher's per-ray work, a main-world resource (extracted
 /// every frame; absent: the defaults). The defaults are what to ship;
@@ -42,11 +46,11 @@ pub const BIN_SHADER_PATH: &str = "embedded://travatar/shaders/bin.wgsl";
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MarchLimits {
     /// Most candidates one window of a ray holds, clamped to
-    /// `1..=`[`prepare::MAX_HITS`]; a ray with more is marched in several
+    /// `1..=`[`pipeline::MAX_HITS`]; a ray with more is marched in several
     /// windows.
     pub max_hits: u32,
     /// Entries of each (view, avatar) tile list; `None`:
-    /// [`prepare::tile_capacity`] of the primitive count. The rays of a tile
+    /// [`view::tile_capacity`] of the primitive count. The rays of a tile
     /// whose list does not fit take every primitive as a candidate.
     pub tile_capacity: Option<u32>,
 }
@@ -54,7 +58,7 @@ pub struct MarchLimits {
 impl Default for MarchLimits {
     fn default() -> Self {
         MarchLimits {
-            max_hits: prepare::MAX_HITS,
+            max_hits: pipeline::MAX_HITS,
             tile_capacity: None,
         }
     }
@@ -66,33 +70,20 @@ pub struct TravatarRenderPlugin;
 
 impl Plugin for TravatarRenderPlugin {
     fn build(&self, app: &mut App) {
-        {
-            let registry = app.world_mut().resource_mut::<EmbeddedAssetRegistry>();
-            for (path, bytes) in [
-                (
-                    "travatar/shaders/raymarch.wgsl",
-                    include_bytes!("../../shaders/raymarch.wgsl").as_slice(),
-                ),
-                (
-                    "travatar/shaders/bin.wgsl",
-                    include_bytes!("../../shaders/bin.wgsl").as_slice(),
-                ),
-            ] {
-                registry.insert_asset(PathBuf::new(), Path::new(path), bytes);
-            }
-        }
+        shaders::embed_shaders(app);
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
             return;
         };
         render_app
             .init_resource::<extract::ExtractedAvatars>()
-            .init_resource::<prepare::GpuAvatars>()
-            .init_resource::<prepare::MarchUniforms>()
-            .init_resource::<prepare::TileBuffers>()
-            .init_resource::<prepare::MarchStats>()
+            .init_resource::<stats::MarchStats>()
+            .init_resource::<upload::UploadStats>()
             .init_resource::<MarchLimits>()
-            .init_resource::<SpecializedRenderPipelines<prepare::MarchPipelines>>()
-            .add_systems(RenderStartup, prepare::init_pipelines)
+            .init_gpu_resource::<upload::GpuAvatars>()
+            .init_gpu_resource::<view::MarchUniforms>()
+            .init_gpu_resource::<view::TileBuffers>()
+            .init_gpu_resource::<SpecializedRenderPipelines<pipeline::MarchPipelines>>()
+            .init_gpu_resource::<pipeline::MarchPipelines>()
             .add_systems(
                 ExtractSchedule,
                 (extract::extract_avatars, extract::extract_limits),
@@ -100,10 +91,13 @@ impl Plugin for TravatarRenderPlugin {
             .add_systems(
                 Render,
                 (
-                    prepare::enable_depth_sampling.in_set(RenderSystems::PrepareViews),
-                    prepare::reset_stats.in_set(RenderSystems::Prepare),
-                    prepare::upload_avatars.in_set(RenderSystems::PrepareResources),
-                    prepare::prepare_views.in_set(RenderSystems::PrepareBindGroups),
+                    view::enable_depth_sampling.in_set(RenderSystems::PrepareViews),
+                    pipeline::specialize_march_pipelines.in_set(RenderSystems::Queue),
+                    stats::reset_stats.in_set(RenderSystems::Prepare),
+                    (upload::upload_avatars, view::prepare_march_uniforms)
+                        .chain()
+                        .in_set(RenderSystems::PrepareResources),
+                    view::prepare_march_bind_groups.in_set(RenderSystems::PrepareBindGroups),
                 ),
             )
             .add_systems(

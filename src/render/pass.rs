@@ -5,7 +5,10 @@
 //! triangle (raymarch.wgsl) blended premultiplied over the view target, the
 //! depth buffer of the opaque pass ending the rays.
 
-use super::prepare::{BIN_WORKGROUP, GpuAvatars, MarchPipelines, MarchStats, ViewAvatarDraws};
+use super::pipeline::{BIN_WORKGROUP, MarchPipelines};
+use super::stats::MarchStats;
+use super::upload::GpuAvatars;
+use super::view::ViewAvatarDraws;
 use bevy::prelude::*;
 use bevy::render::camera::ExtractedCamera;
 use bevy::render::render_resource::{ComputePassDescriptor, PipelineCache, RenderPassDescriptor};

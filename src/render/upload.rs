@@ -1,0 +1,136 @@
+//! The avatars' frames on the GPU: one primitive and one voxel buffer per
+//! avatar, written again in place when a new frame of the same size comes
+//! ([`upload_avatars`]).
+
+use super::extract::ExtractedAvatars;
+use super::pipeline::MarchPipelines;
+use crate::avatar::AvatarFrame;
+use bevy::math::Vec3;
+use bevy::platform::collections::{HashMap, HashSet};
+use bevy::prelude::*;
+use bevy::render::render_resource::*;
+use bevy::render::renderer::{RenderDevice, RenderQueue};
+use std::sync::Arc;
+use travatar_core::raymarch::bvh::aabb;
+use travatar_core::raymarch::sample::LocalMap;
+
+/// Floats per primitive in the storage buffer: the local map's three rows
+/// `(a_i, b_i)` and the padded model-space box (lo, hi), one vec4 each
+/// (`Prim` of `shaders/types.wgsl`).
+pub const PRIM_FLOATS: usize = 20;
+
+/// The primitives as the shaders read them (the reference's `LocalMap` and
+/// the BVH's padded boxes, so both marchers test the same numbers).
+pub fn gpu_primitives(frame: &AvatarFrame) -> Vec<f32> {
+    let mut out = Vec::with_capacity(frame.primitives().len() * PRIM_FLOATS);
+    for p in frame.primitives() {
+        let map = LocalMap::new(p);
+        let rows = map.a.transpose();
+        for (r, b) in [
+            (rows.x_axis, map.b.x),
+            (rows.y_axis, map.b.y),
+            (rows.z_axis, map.b.z),
+        ] {
+            out.extend_from_slice(&[r.x, r.y, r.z, b]);
+        }
+        let (lo, hi) = aabb(&map);
+        out.extend_from_slice(&[lo.x, lo.y, lo.z, 0.0, hi.x, hi.y, hi.z, 0.0]);
+    }
+    out
+}
+
+/// One avatar's frame on the GPU.
+pub struct GpuAvatar {
+    frame: Arc<AvatarFrame>,
+    prims: Buffer,
+    voxels: Buffer,
+    /// Group 1 of both shaders.
+    pub bind_group: BindGroup,
+    /// Primitives.
+    pub n_prim: u32,
+    /// Voxels per side.
+    pub m: u32,
+    /// Centre of the primitives' bounds, model space (draw order).
+    pub centre: Vec3,
+}
+
+/// The GPU frames, by main-world avatar entity. A GPU resource
+/// (`init_gpu_resource`): emptied for a recovered device.
+#[derive(Resource, Default)]
+pub struct GpuAvatars(pub HashMap<Entity, GpuAvatar>);
+
+/// Counts of what [`upload_avatars`] did, since the app started.
+#[derive(Resource, Default, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UploadStats {
+    /// Frames written into an avatar's existing buffers.
+    pub rewrites: u64,
+    /// Frames that needed new buffers (a new avatar, or a new size).
+    pub allocations: u64,
+}
+
+/// A storage buffer holding `data`, writable in place.
+fn storage(device: &RenderDevice, label: &'static str, data: &[f32]) -> Buffer {
+    device.create_buffer_with_data(&BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::cast_slice(data),
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
+    })
+}
+
+/// Uploads new and changed frames (a different `Arc` than last upload):
+/// into the avatar's buffers when their sizes are unchanged, else into new
+/// ones; drops the buffers of avatars that are gone.
+pub fn upload_avatars(
+    extracted: Res<ExtractedAvatars>,
+    mut gpu: ResMut<GpuAvatars>,
+    mut stats: ResMut<UploadStats>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    pipelines: Res<MarchPipelines>,
+    cache: Res<PipelineCache>,
+) {
+    let live: HashSet<Entity> = extracted.0.iter().map(|a| a.entity).collect();
+    gpu.0.retain(|e, _| live.contains(e));
+    for a in &extracted.0 {
+        let f = &a.frame;
+        let current = gpu.0.get_mut(&a.entity);
+        if current.as_ref().is_some_and(|g| Arc::ptr_eq(&g.frame, f)) {
+            continue;
+        }
+        let prims = gpu_primitives(f);
+        let centre = travatar_core::primitives::aabb_of(f.primitives()).center();
+        if let Some(g) = current {
+            let same_size = g.prims.size() == (prims.len() * 4) as u64
+                && g.voxels.size() == std::mem::size_of_val(f.voxels()) as u64;
+            if same_size {
+                queue.write_buffer(&g.prims, 0, bytemuck::cast_slice(&prims));
+                queue.write_buffer(&g.voxels, 0, bytemuck::cast_slice(f.voxels()));
+                g.frame = f.clone();
+                g.m = f.m() as u32;
+                g.centre = centre;
+                stats.rewrites += 1;
+                continue;
+            }
+        }
+        let prims = storage(&device, "travatar_primitives", &prims);
+        let voxels = storage(&device, "travatar_voxels", f.voxels());
+        let bind_group = device.create_bind_group(
+            "travatar_avatar_bind_group",
+            &cache.get_bind_group_layout(&pipelines.avatar_layout),
+            &BindGroupEntries::sequential((prims.as_entire_binding(), voxels.as_entire_binding())),
+        );
+        stats.allocations += 1;
+        gpu.0.insert(
+            a.entity,
+            GpuAvatar {
+                frame: f.clone(),
+                prims,
+                voxels,
+                bind_group,
+                n_prim: f.primitives().len() as u32,
+                m: f.m() as u32,
+                centre,
+            },
+        );
+    }
+}
