@@ -17,6 +17,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use travatar::core::package::Package;
 use travatar::decode::compose_frame;
+use travatar::error::report;
 use travatar::runtime::{DecodeInput, Decoder, LightInput};
 
 struct Options {
@@ -65,7 +66,7 @@ fn stats(mut t: Vec<Duration>) -> (f64, f64, f64) {
 }
 
 fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
-    let package = Package::read(path).map_err(|e| e.to_string())?;
+    let package = Package::read(path).map_err(|e| report(&e))?;
     let m = &package.manifest;
     let c = &m.config;
     let t0 = Instant::now();
@@ -99,7 +100,7 @@ fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
                 view_dir: Vec3::new(a.sin(), 0.0, a.cos()).to_array(),
             };
             let t = Instant::now();
-            let out = decoder.run(&input)?;
+            let out = decoder.run(&input).map_err(|e| e.to_string())?;
             let t_infer = t.elapsed();
             let t = Instant::now();
             compose_frame(
@@ -109,7 +110,8 @@ fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
                 &out,
                 Mat3::IDENTITY,
                 Vec3::ZERO,
-            )?;
+            )
+            .map_err(|e| report(&e))?;
             // The first iterations warm ONNX Runtime up.
             if k >= 3 {
                 infer.push(t_infer);

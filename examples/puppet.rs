@@ -29,12 +29,12 @@ use common::{Args, Orbit, run_headless};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use travatar::core::drive::{CsvClip, CsvOptions, DEFAULT_PORT};
-use travatar::drive::livelink::{LiveLinkDriveSystems, LiveLinkUdpState, log_clip_warnings};
+use travatar::drive::livelink::{LiveLinkUdpState, log_clip_warnings};
 use travatar::headless::{CaptureSink, capture_target, headless_app};
 use travatar::lighting::LightingCache;
 use travatar::{
-    Avatar, AvatarLighting, AvatarModel, LightSource, LiveLinkClip, LiveLinkCsvDrive,
-    LiveLinkUdpDrive,
+    Avatar, AvatarLighting, AvatarPackage, LightSource, LiveLinkClip, LiveLinkCsvDrive,
+    LiveLinkUdpDrive, TravatarSystems,
 };
 
 const NAME: &str = "puppet";
@@ -108,7 +108,7 @@ fn load_environment(path: &Path, images: &mut Assets<Image>) -> Result<Environme
 /// units the marcher writes (so sky and avatar agree), as in relight.
 fn sync_skybox(
     mut env: ResMut<Environment>,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     mut cache: Local<LightingCache>,
     avatars: Query<(&Avatar, &AvatarLighting)>,
     mut cameras: Query<(&mut Skybox, &bevy::camera::Exposure)>,
@@ -117,7 +117,7 @@ fn sync_skybox(
         return;
     };
     if env.gain.is_none()
-        && let Some(model) = models.get(&avatar.model)
+        && let Some(model) = models.get(&avatar.package)
     {
         env.gain = sky::map_gain(&env.file, model, &mut cache);
     }
@@ -135,7 +135,7 @@ fn spawn_scene(
     target: Option<(Handle<Image>, CaptureSink)>,
 ) -> Result<(), String> {
     let world = app.world_mut();
-    let model: Handle<AvatarModel> = world
+    let model: Handle<AvatarPackage> = world
         .resource::<AssetServer>()
         .load(package_file.to_string());
     let mut avatar = world.spawn((
@@ -181,7 +181,7 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     let env = load_environment(&args.env, &mut images)?;
     app.insert_resource(env)
         .add_systems(Update, sync_skybox)
-        .add_systems(PreUpdate, hold_after_packet.after(LiveLinkDriveSystems));
+        .add_systems(PostUpdate, hold_after_packet.after(TravatarSystems::Drive));
     let sink = CaptureSink::default();
     spawn_scene(&mut app, &file, &args.source, Some((image, sink.clone())))?;
     let frames = args.common.frames.max(1);

@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use travatar::headless::{CaptureSink, capture_target, headless_app};
 use travatar::lighting::LightingCache;
-use travatar::{Avatar, AvatarLighting, AvatarModel, LightSource};
+use travatar::{Avatar, AvatarLighting, AvatarPackage, LightSource};
 
 const MAPS: [&str; 3] = ["studio", "sunset", "forest"];
 
@@ -63,7 +63,7 @@ fn load_environments(images: &mut Assets<Image>) -> Result<Environments, String>
 /// radiance units the marcher writes (so sky and avatar agree).
 fn sync_skybox(
     mut envs: ResMut<Environments>,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     mut cache: Local<LightingCache>,
     avatars: Query<(&Avatar, &AvatarLighting)>,
     mut cameras: Query<(&mut Skybox, &bevy::camera::Exposure, &Orbit, &mut Transform)>,
@@ -73,7 +73,7 @@ fn sync_skybox(
     };
     let k = envs.current;
     if envs.gains[k].is_none()
-        && let Some(model) = models.get(&avatar.model)
+        && let Some(model) = models.get(&avatar.package)
     {
         envs.gains[k] = sky::map_gain(&envs.files[k], model, &mut cache);
     }
@@ -128,7 +128,7 @@ fn keys(
 
 fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>, CaptureSink)>) {
     let world = app.world_mut();
-    let model: Handle<AvatarModel> = world
+    let model: Handle<AvatarPackage> = world
         .resource::<AssetServer>()
         .load(package_file.to_string());
     world.spawn((

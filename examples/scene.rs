@@ -21,11 +21,11 @@ use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::process::ExitCode;
 use travatar::headless::{CaptureSink, capture_target, headless_app, render_to_image};
-use travatar::{Avatar, AvatarCamera, AvatarModel};
+use travatar::{Avatar, AvatarCamera, AvatarPackage};
 
 fn spawn_scene(app: &mut App, package_file: &str, target: Option<(Handle<Image>, CaptureSink)>) {
     let world = app.world_mut();
-    let model: Handle<AvatarModel> = world
+    let model: Handle<AvatarPackage> = world
         .resource::<AssetServer>()
         .load(package_file.to_string());
     world.spawn(Avatar::new(model));

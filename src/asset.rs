@@ -1,5 +1,5 @@
-//! The avatar package as a Bevy asset: [`AvatarModel`], loaded from
-//! `.travatar` files by [`AvatarModelLoader`] ([`AvatarAssetPlugin`]).
+//! The avatar package as a Bevy asset: [`AvatarPackage`], loaded from
+//! `.travatar` files by [`AvatarPackageLoader`] ([`AvatarAssetPlugin`]).
 //!
 //! The loader reads the zip from the asset bytes with
 //! [`Package::from_zip_bytes`], so every check of the core's reader applies
@@ -11,6 +11,7 @@
 //! load failure whose message names the file, the field or tensor, and what
 //! was expected and found; the app keeps running.
 
+use crate::error::report;
 use crate::runtime::{Decoder, ExpressionModel, RuntimeError};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
@@ -23,7 +24,7 @@ use travatar_core::primitives::PrimitiveLayout;
 
 /// A loaded avatar package.
 #[derive(Asset, TypePath, Debug)]
-pub struct AvatarModel {
+pub struct AvatarPackage {
     /// `manifest.json`, validated.
     pub manifest: Manifest,
     /// The template mesh (millimetres).
@@ -36,23 +37,34 @@ pub struct AvatarModel {
     pub expression_onnx: Option<Arc<[u8]>>,
     /// The ONNX Runtime session over the decoders, or why there is none
     /// (ONNX Runtime unavailable): the decoding plugin reports it once.
-    pub decoder: Result<Arc<Decoder>, String>,
+    pub decoder: Result<Arc<Decoder>, RuntimeError>,
     /// The session over `expression.onnx` when the package has one (or why
     /// there is none), for blendshape drives.
-    pub expression: Option<Result<Arc<ExpressionModel>, String>>,
+    pub expression: Option<Result<Arc<ExpressionModel>, RuntimeError>>,
 }
 
-impl AvatarModel {
-    /// A model from a validated package; `threads` intra-op threads for its
-    /// session. Fails when the template does not parse or the decoders do
-    /// not match the manifest; ONNX Runtime being unavailable is not a
-    /// failure (it is kept in [`AvatarModel::decoder`]).
-    pub fn from_package(package: Package, threads: usize) -> Result<AvatarModel, String> {
-        let template = package.template_mesh().map_err(|e| e.to_string())?;
+impl AvatarPackage {
+    /// A package asset from a validated package read from `path`; `threads`
+    /// intra-op threads for its sessions. Fails when the template does not
+    /// parse or the decoders do not match the manifest; ONNX Runtime being
+    /// unavailable is not a failure (it is kept in
+    /// [`AvatarPackage::decoder`]).
+    pub fn from_package(
+        package: Package,
+        path: &str,
+        threads: usize,
+    ) -> Result<AvatarPackage, AvatarPackageError> {
+        let template = package
+            .template_mesh()
+            .map_err(|source| AvatarPackageError::Package { source })?;
+        let refused = |error| AvatarPackageError::Runtime {
+            path: path.to_string(),
+            error,
+        };
         let decoder = match Decoder::new(&package.decoders, &package.manifest, threads) {
             Ok(d) => Ok(Arc::new(d)),
-            Err(RuntimeError::Unavailable(why)) => Err(why),
-            Err(e @ RuntimeError::Model(_)) => return Err(e.to_string()),
+            Err(e @ RuntimeError::Unavailable(_)) => Err(e),
+            Err(e) => return Err(refused(e)),
         };
         let expression = match package
             .expression
@@ -61,10 +73,10 @@ impl AvatarModel {
         {
             None => None,
             Some(Ok(e)) => Some(Ok(Arc::new(e))),
-            Some(Err(RuntimeError::Unavailable(why))) => Some(Err(why)),
-            Some(Err(e @ RuntimeError::Model(_))) => return Err(e.to_string()),
+            Some(Err(e @ RuntimeError::Unavailable(_))) => Some(Err(e)),
+            Some(Err(e)) => return Err(refused(e)),
         };
-        Ok(AvatarModel {
+        Ok(AvatarPackage {
             layout: Arc::new(package.manifest.layout.clone()),
             manifest: package.manifest,
             template,
@@ -96,60 +108,92 @@ impl AvatarModel {
     }
 }
 
-/// Why a `.travatar` asset did not load: the message names the asset, the
-/// file in it and what is wrong.
+/// Why a `.travatar` asset did not load. Each variant chains its cause
+/// ([`std::error::Error::source`]); [`crate::error::report`] prints the
+/// whole chain.
 #[derive(Debug, thiserror::Error)]
-pub enum AvatarModelError {
+pub enum AvatarPackageError {
     /// The asset's bytes could not be read.
-    #[error("{path}: cannot read the package: {source}")]
+    #[error("{path}: cannot read the package")]
     Read {
         /// The asset path.
         path: String,
         /// The reader's error.
-        source: std::io::Error,
+        #[source]
+        error: std::io::Error,
     },
-    /// The package is refused.
-    #[error("{0}")]
-    Package(String),
+    /// The core's reader refuses the package (its message names the file
+    /// in the package, the field or tensor, and what was expected).
+    #[error("the package is refused")]
+    Package {
+        /// The core's error.
+        source: travatar_core::Error,
+    },
+    /// ONNX Runtime refuses one of the package's models (it does not load,
+    /// or its tensors are not the manifest's).
+    #[error("{path}: a model of the package is refused")]
+    Runtime {
+        /// The asset path.
+        path: String,
+        /// ONNX Runtime's error.
+        #[source]
+        error: RuntimeError,
+    },
 }
 
-/// Loads `.travatar` zip packages as [`AvatarModel`]s.
+/// The loader's error: an [`AvatarPackageError`] with its whole chain in
+/// one message, because Bevy's asset server shows only the top level of a
+/// loader's error. The typed error is `.0` (`BevyError::downcast_ref`).
+#[derive(Debug)]
+pub struct AvatarPackageLoadError(pub AvatarPackageError);
+
+impl std::fmt::Display for AvatarPackageLoadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&report(&self.0))
+    }
+}
+
+impl std::error::Error for AvatarPackageLoadError {}
+
+/// Loads `.travatar` zip packages as [`AvatarPackage`]s.
 #[derive(TypePath, Debug, Clone, Copy)]
-pub struct AvatarModelLoader {
+pub struct AvatarPackageLoader {
     /// Intra-op threads of each model's ONNX Runtime session.
     pub threads: usize,
 }
 
-impl Default for AvatarModelLoader {
+impl Default for AvatarPackageLoader {
     fn default() -> Self {
-        AvatarModelLoader { threads: 2 }
+        AvatarPackageLoader { threads: 2 }
     }
 }
 
-impl AssetLoader for AvatarModelLoader {
-    type Asset = AvatarModel;
+impl AssetLoader for AvatarPackageLoader {
+    type Asset = AvatarPackage;
     type Settings = ();
-    type Error = AvatarModelError;
+    type Error = AvatarPackageLoadError;
 
     async fn load(
         &self,
         reader: &mut dyn Reader,
         _settings: &(),
         load_context: &mut LoadContext<'_>,
-    ) -> Result<AvatarModel, AvatarModelError> {
+    ) -> Result<AvatarPackage, AvatarPackageLoadError> {
         let path = load_context.path().to_string();
         let mut bytes = Vec::new();
-        reader
-            .read_to_end(&mut bytes)
-            .await
-            .map_err(|source| AvatarModelError::Read {
-                path: path.clone(),
-                source,
-            })?;
-        let package = Package::from_zip_bytes(Path::new(&path), bytes)
-            .map_err(|e| AvatarModelError::Package(e.to_string()))?;
-        AvatarModel::from_package(package, self.threads)
-            .map_err(|e| AvatarModelError::Package(format!("{path}: {e}")))
+        let load = async {
+            reader
+                .read_to_end(&mut bytes)
+                .await
+                .map_err(|error| AvatarPackageError::Read {
+                    path: path.clone(),
+                    error,
+                })?;
+            let package = Package::from_zip_bytes(Path::new(&path), bytes)
+                .map_err(|source| AvatarPackageError::Package { source })?;
+            AvatarPackage::from_package(package, &path, self.threads)
+        };
+        load.await.map_err(AvatarPackageLoadError)
     }
 
     fn extensions(&self) -> &[&str] {
@@ -157,16 +201,40 @@ impl AssetLoader for AvatarModelLoader {
     }
 }
 
-/// Registers [`AvatarModel`] and its loader.
+/// Registers [`AvatarPackage`] and its loader.
 #[derive(Default)]
 pub struct AvatarAssetPlugin {
     /// The loader's settings.
-    pub loader: AvatarModelLoader,
+    pub loader: AvatarPackageLoader,
 }
 
 impl Plugin for AvatarAssetPlugin {
     fn build(&self, app: &mut App) {
-        app.init_asset::<AvatarModel>()
+        app.init_asset::<AvatarPackage>()
             .register_asset_loader(self.loader);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_is_printed_once() {
+        let e = AvatarPackageError::Read {
+            path: "a.travatar".into(),
+            error: std::io::Error::new(std::io::ErrorKind::NotFound, "the disk is gone"),
+        };
+        let shown = AvatarPackageLoadError(e).to_string();
+        assert_eq!(
+            shown,
+            "a.travatar: cannot read the package: the disk is gone"
+        );
+        assert_eq!(shown.matches("the disk is gone").count(), 1);
+        let refused = AvatarPackageError::Package {
+            source: travatar_core::Error::format("a.travatar", "manifest.json: no version"),
+        };
+        let chain = report(&refused);
+        assert_eq!(chain.matches("no version").count(), 1, "{chain}");
     }
 }

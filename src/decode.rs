@@ -6,50 +6,43 @@
 //! the entity's [`AvatarPrimitives`]: the newest finished one is what is
 //! shown, while the next decode takes the newest inputs.
 //!
-//! The session is the model's ([`crate::asset::AvatarModel::decoder`], one
+//! The session is the model's ([`crate::asset::AvatarPackage::decoder`], one
 //! per loaded package). Without ONNX Runtime, with a package that failed to
 //! load, or with a decode that fails, an error is logged once and the app
 //! goes on without that avatar.
 
-use crate::asset::AvatarModel;
-use crate::avatar::{AvatarFrame, AvatarPrimitives};
+use crate::asset::AvatarPackage;
+use crate::avatar::{
+    Avatar, AvatarCamera, AvatarFrame, AvatarPrimitives, ExpressionInput, ResolvedLight,
+    TravatarSystems, configure_sets, main_camera,
+};
 use crate::coords::MM_TO_M;
-use crate::drive::{Avatar, ExpressionInput};
-use crate::lighting::ResolvedLight;
-use crate::runtime::{DecodeInput, DecodeOutput};
+use crate::error::report;
+use crate::runtime::{DecodeInput, DecodeOutput, RuntimeError};
 use bevy::asset::LoadState;
 use bevy::math::{Mat3, Vec3};
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
-use bevy::transform::TransformSystems;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use travatar_core::primitives::{DposFrame, PrimitiveLayout, compose_channels};
 
-/// Marks the camera avatars are decoded for (their view direction). Without
-/// one, the active 3D camera of the highest `order` is the main camera.
-#[derive(Component, Clone, Copy, Debug, Default)]
-pub struct AvatarCamera;
-
-/// The main camera among `(entity, camera, marked)`: an active marked one,
-/// else the active one of the highest order (the earliest entity on ties).
-pub fn main_camera<'a>(
-    cameras: impl Iterator<Item = (Entity, &'a Camera, bool)>,
-) -> Option<Entity> {
-    cameras
-        .filter(|(_, c, _)| c.is_active)
-        .max_by_key(|(e, c, marked)| (*marked, c.order, std::cmp::Reverse(*e)))
-        .map(|(e, ..)| e)
+/// Why a decode failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// ONNX Runtime refused the inputs or failed to run.
+    #[error("the decoders did not run")]
+    Runtime(#[source] RuntimeError),
+    /// The decoded tensors do not make a frame (degenerate mesh frames,
+    /// non-finite primitives).
+    #[error("the decoded primitives are refused")]
+    Compose(#[source] travatar_core::Error),
 }
-
-/// The decoding systems (in `PostUpdate`, after transform propagation).
-#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct DecodeSystems;
 
 /// What a decode was made from.
 #[derive(Clone, Debug, PartialEq)]
 struct Request {
-    model: AssetId<AvatarModel>,
+    model: AssetId<AvatarPackage>,
     /// The session's address: a reloaded package has a new one.
     session: usize,
     input: DecodeInput,
@@ -60,7 +53,7 @@ struct Request {
 /// An avatar's decoding state.
 #[derive(Component, Default)]
 pub struct DecodeState {
-    task: Option<Task<Result<(AvatarFrame, Duration), String>>>,
+    task: Option<Task<Result<(AvatarFrame, Duration), DecodeError>>>,
     last: Option<Request>,
     reported: Option<String>,
     current: bool,
@@ -80,6 +73,18 @@ impl DecodeState {
     /// the last decoding pass): nothing is in flight and nothing changed.
     pub fn is_current(&self) -> bool {
         self.current
+    }
+
+    /// The expression code of the newest decode started (in flight or
+    /// shown).
+    pub fn requested_code(&self) -> Option<&[f32]> {
+        self.last.as_ref().map(|r| r.input.z.as_slice())
+    }
+
+    /// The error this avatar reported last (its package failed to load, it
+    /// cannot be decoded, its last decode failed), until a decode succeeds.
+    pub fn error(&self) -> Option<&str> {
+        self.reported.as_deref()
     }
 
     fn report(&mut self, entity: Entity, message: String) {
@@ -108,15 +113,14 @@ pub fn compose_frame(
     out: &DecodeOutput,
     head_rotation: Mat3,
     head_translation_m: Vec3,
-) -> Result<AvatarFrame, String> {
+) -> travatar_core::Result<AvatarFrame> {
     let vertices: Vec<Vec3> = out
         .vertices
         .chunks_exact(3)
         .map(|v| Vec3::new(v[0], v[1], v[2]))
         .collect();
-    let frames = layout.mesh_frames(&vertices).map_err(|e| e.to_string())?;
-    let mut prims =
-        compose_channels(&frames, &out.transforms, DposFrame::Model).map_err(|e| e.to_string())?;
+    let frames = layout.mesh_frames(&vertices)?;
+    let mut prims = compose_channels(&frames, &out.transforms, DposFrame::Model)?;
     let t = head_translation_m / (volradius_mm * MM_TO_M);
     for p in &mut prims {
         p.position = head_rotation * p.position + t;
@@ -129,14 +133,17 @@ pub fn compose_frame(
         .zip(out.rgb.chunks_exact(3))
         .flat_map(|(a, c)| [clip(c[0]), clip(c[1]), clip(c[2]), clip(*a)])
         .collect();
-    AvatarFrame::new(prims, voxels, m, volradius_mm).map_err(|e| e.to_string())
+    AvatarFrame::new(prims, voxels, m, volradius_mm)
 }
 
 /// Applies finished decodes and starts new ones (see the module docs).
-#[allow(clippy::type_complexity)]
+#[allow(
+    clippy::type_complexity,
+    reason = "one query of the avatar's inputs and decode state"
+)]
 pub fn decode_avatars(
     mut commands: Commands,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     server: Res<AssetServer>,
     cameras: Query<(Entity, &Camera, &GlobalTransform, Has<AvatarCamera>), With<Camera3d>>,
     mut avatars: Query<(
@@ -145,18 +152,14 @@ pub fn decode_avatars(
         &GlobalTransform,
         Option<&ExpressionInput>,
         Option<&ResolvedLight>,
-        Option<&mut DecodeState>,
+        &mut DecodeState,
     )>,
 ) {
     let main = main_camera(cameras.iter().map(|(e, c, _, m)| (e, c, m)));
     let eye = main
         .and_then(|e| cameras.get(e).ok())
         .map(|(_, _, t, _)| t.translation());
-    for (entity, avatar, transform, code, light, state) in &mut avatars {
-        let Some(mut state) = state else {
-            commands.entity(entity).insert(DecodeState::default());
-            continue;
-        };
+    for (entity, avatar, transform, code, light, mut state) in &mut avatars {
         if let Some(task) = &mut state.task {
             match check_ready(task) {
                 None => continue,
@@ -171,13 +174,13 @@ pub fn decode_avatars(
                                 .entity(entity)
                                 .insert(AvatarPrimitives(Arc::new(frame)));
                         }
-                        Err(e) => state.report(entity, format!("decode failed: {e}")),
+                        Err(e) => state.report(entity, format!("decode failed: {}", report(&e))),
                     }
                 }
             }
         }
-        let Some(model) = models.get(&avatar.model) else {
-            if let Some(LoadState::Failed(e)) = server.get_load_state(&avatar.model) {
+        let Some(model) = models.get(&avatar.package) else {
+            if let Some(LoadState::Failed(e)) = server.get_load_state(&avatar.package) {
                 state.report(entity, format!("its package failed to load: {e}"));
             }
             continue;
@@ -185,7 +188,7 @@ pub fn decode_avatars(
         let decoder = match &model.decoder {
             Ok(d) => d.clone(),
             Err(why) => {
-                state.report(entity, format!("cannot decode: {why}"));
+                state.report(entity, format!("cannot decode: {}", report(why)));
                 continue;
             }
         };
@@ -203,7 +206,7 @@ pub fn decode_avatars(
             .and_then(|v| v.try_normalize())
             .unwrap_or(Vec3::Z);
         let request = Request {
-            model: avatar.model.id(),
+            model: avatar.package.id(),
             session: Arc::as_ptr(&decoder) as usize,
             input: DecodeInput {
                 z: z.clone(),
@@ -227,7 +230,7 @@ pub fn decode_avatars(
         let job = request.clone();
         state.task = Some(AsyncComputeTaskPool::get().spawn(async move {
             let t0 = Instant::now();
-            let out = decoder.run(&job.input)?;
+            let out = decoder.run(&job.input).map_err(DecodeError::Runtime)?;
             let frame = compose_frame(
                 &composer.layout,
                 composer.m,
@@ -235,20 +238,22 @@ pub fn decode_avatars(
                 &out,
                 job.head_rotation,
                 job.head_translation_m,
-            )?;
+            )
+            .map_err(DecodeError::Compose)?;
             Ok((frame, t0.elapsed()))
         }));
         state.last = Some(request);
     }
 }
 
-/// Decodes avatars ([`decode_avatars`], in `PostUpdate` after transform
-/// propagation).
+/// Decodes avatars ([`decode_avatars`], in [`TravatarSystems::Decode`]);
+/// makes [`DecodeState`] a required component of [`Avatar`].
 pub struct AvatarDecodePlugin;
 
 impl Plugin for AvatarDecodePlugin {
     fn build(&self, app: &mut App) {
-        app.configure_sets(PostUpdate, DecodeSystems.after(TransformSystems::Propagate))
-            .add_systems(PostUpdate, decode_avatars.in_set(DecodeSystems));
+        configure_sets(app);
+        app.register_required_components::<Avatar, DecodeState>()
+            .add_systems(PostUpdate, decode_avatars.in_set(TravatarSystems::Decode));
     }
 }

@@ -6,13 +6,19 @@
 //!
 //! | plugin | does |
 //! |---|---|
-//! | [`AvatarAssetPlugin`] | loads `.travatar` packages as [`AvatarModel`] assets (refusing broken or mismatched ones with a message naming what is wrong) |
+//! | [`AvatarAssetPlugin`] | loads `.travatar` packages as [`AvatarPackage`] assets (refusing broken or mismatched ones with a message naming what is wrong) |
 //! | [`AvatarDrivePlugin`] | turns each [`Avatar`]'s [`AvatarDrive`] into an expression code (blendshapes through the package's `expression.onnx`) |
 //! | [`LiveLinkDrivePlugin`] | drives avatars from Live Link Face: a recorded CSV clip ([`LiveLinkCsvDrive`]) or the app's UDP stream ([`LiveLinkUdpDrive`]) |
 //! | `WebcamDrivePlugin` (feature `webcam`) | drives avatars from a webcam through a user-given face-blendshape ONNX model (`drive::webcam`) |
-//! | [`AvatarLightingPlugin`] | turns each avatar's [`AvatarLighting`] (light vector, SH, HDR map, the camera's skybox) into the package's light vector |
+//! | [`AvatarLightingPlugin`] | turns each avatar's [`AvatarLighting`] (light vector, SH, HDR map, the camera's skybox) into the package's light vector ([`ResolvedLight`]) |
 //! | [`AvatarDecodePlugin`] | runs the package's decoders (ONNX Runtime, [`runtime`]) off the main thread and sets each avatar's [`AvatarPrimitives`] |
 //! | [`TravatarRenderPlugin`] | ray-marches every [`AvatarPrimitives`] entity in every 3D camera, occluding and occluded by the scene's meshes |
+//!
+//! The vocabulary they share ([`Avatar`], its drive and resolved inputs,
+//! the main camera, one decoded frame, the [`TravatarSystems`] sets) is in
+//! [`avatar`]; no sub-plugin imports another, so any of them can be
+//! disabled or replaced: without [`AvatarLightingPlugin`], for example, an
+//! app sets each avatar's [`ResolvedLight`] itself and decoding goes on.
 //!
 //! An entity with an [`AvatarPrimitives`] (one decoded frame in model space)
 //! and a `Transform` is drawn whatever produced the frame; an [`Avatar`]
@@ -28,24 +34,27 @@ pub mod avatar;
 pub mod coords;
 pub mod decode;
 pub mod drive;
+pub mod error;
 pub mod headless;
 pub mod lighting;
 pub mod render;
 pub mod runtime;
 
-pub use asset::{AvatarAssetPlugin, AvatarModel, AvatarModelLoader};
-pub use avatar::{AvatarFrame, AvatarPrimitives};
-pub use decode::{AvatarCamera, AvatarDecodePlugin, DecodeState};
+pub use asset::{AvatarAssetPlugin, AvatarPackage, AvatarPackageError, AvatarPackageLoader};
+pub use avatar::{
+    Avatar, AvatarCamera, AvatarDrive, AvatarFrame, AvatarPrimitives, BankEntry, DriveError,
+    ExpressionInput, LightingError, ResolvedLight, TravatarSystems, main_camera,
+};
+use bevy::app::{PluginGroup, PluginGroupBuilder};
+pub use decode::{AvatarDecodePlugin, DecodeState};
+pub use drive::AvatarDrivePlugin;
 pub use drive::livelink::{
     LiveLinkClip, LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,
 };
-pub use drive::{Avatar, AvatarDrive, AvatarDrivePlugin, BankEntry};
-pub use lighting::{AvatarLighting, AvatarLightingPlugin, LightSource, ResolvedLight};
+pub use lighting::{AvatarLighting, AvatarLightingPlugin, LightSource};
 pub use render::{MarchLimits, TravatarRenderPlugin};
 pub use travatar_core as core;
 pub use travatar_core::{Error, Result};
-
-use bevy::app::{PluginGroup, PluginGroupBuilder};
 
 /// The whole plugin: add it after Bevy's `DefaultPlugins` (it needs the
 /// asset, render and core pipeline plugins). A plugin group: single

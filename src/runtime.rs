@@ -37,45 +37,53 @@ pub enum RuntimeError {
     /// The model does not load or does not match the manifest.
     #[error("{0}")]
     Model(String),
+    /// The inputs of a run are not the model's (their sizes).
+    #[error("{0}")]
+    Input(String),
+    /// A run failed or gave outputs that are not the model's.
+    #[error("{0}")]
+    Run(String),
 }
 
 /// The library's path: [`DYLIB_ENV`], else [`DEFAULT_DYLIB`] when it exists.
-pub fn dylib_path() -> Result<PathBuf, String> {
+pub fn dylib_path() -> Result<PathBuf, RuntimeError> {
     match std::env::var_os(DYLIB_ENV) {
         Some(p) => {
             let p = PathBuf::from(p);
             if p.is_file() {
                 Ok(p)
             } else {
-                Err(format!(
+                Err(RuntimeError::Unavailable(format!(
                     "{DYLIB_ENV}={} is not a file (point it at libonnxruntime.so.1.31.x, from \
                      PyPI's onnxruntime wheel; `cargo xtask test` installs one under \
                      target/onnxruntime/)",
                     p.display()
-                ))
+                )))
             }
         }
         None if Path::new(DEFAULT_DYLIB).is_file() => Ok(PathBuf::from(DEFAULT_DYLIB)),
-        None => Err(format!(
+        None => Err(RuntimeError::Unavailable(format!(
             "{DYLIB_ENV} is not set and {DEFAULT_DYLIB} does not exist: point {DYLIB_ENV} at \
              libonnxruntime.so.1.31.x (PyPI's onnxruntime wheel; `cargo xtask test` installs \
              one under target/onnxruntime/)"
-        )),
+        ))),
     }
 }
 
 /// The process-wide ONNX Runtime environment, made on first use, or why
 /// there is none (the same message every time).
-pub fn environment() -> Result<&'static Environment, String> {
-    static ENV: OnceLock<Result<Environment, String>> = OnceLock::new();
+pub fn environment() -> Result<&'static Environment, RuntimeError> {
+    static ENV: OnceLock<Result<Environment, RuntimeError>> = OnceLock::new();
     ENV.get_or_init(|| {
         // ort panics on a missing file: `dylib_path` checks first.
         let path = dylib_path()?;
         ort::init_from(&path)
-            .map_err(|e| format!("loading {}: {e}", path.display()))?
+            .map_err(|e| RuntimeError::Unavailable(format!("loading {}: {e}", path.display())))?
             .with_name("travatar")
             .build()
-            .map_err(|e| format!("creating the ONNX Runtime environment: {e}"))
+            .map_err(|e| {
+                RuntimeError::Unavailable(format!("creating the ONNX Runtime environment: {e}"))
+            })
     })
     .as_ref()
     .map_err(Clone::clone)
@@ -197,7 +205,7 @@ pub fn open_session(
     file: &OnnxFile,
     threads: usize,
 ) -> Result<Session, RuntimeError> {
-    let env = environment().map_err(RuntimeError::Unavailable)?;
+    let env = environment()?;
     let name = &file.file;
     let model = |e: String| RuntimeError::Model(format!("{name}: {e}"));
     let session = Session::builder(env)
@@ -233,17 +241,17 @@ fn output<'a>(
     out: &'a ort::session::SessionOutputs<'_>,
     name: &str,
     len: usize,
-) -> Result<&'a [f32], String> {
+) -> Result<&'a [f32], RuntimeError> {
     let (_, data) = out
         .get(name)
-        .ok_or_else(|| format!("the model gave no output `{name}`"))?
+        .ok_or_else(|| RuntimeError::Run(format!("the model gave no output `{name}`")))?
         .try_extract_tensor::<f32>()
-        .map_err(|e| format!("output `{name}`: {e}"))?;
+        .map_err(|e| RuntimeError::Run(format!("output `{name}`: {e}")))?;
     if data.len() != len {
-        return Err(format!(
+        return Err(RuntimeError::Run(format!(
             "output `{name}` has {} values, expected {len}",
             data.len()
-        ));
+        )));
     }
     Ok(data)
 }
@@ -268,20 +276,20 @@ impl Decoder {
 
     /// Runs the decoders once (a batch of 1 for grey light, 3 for colour).
     /// Errors name the wrong input or output.
-    pub fn run(&self, input: &DecodeInput) -> Result<DecodeOutput, String> {
+    pub fn run(&self, input: &DecodeInput) -> Result<DecodeOutput, RuntimeError> {
         if input.z.len() != self.z_dim {
-            return Err(format!(
+            return Err(RuntimeError::Input(format!(
                 "expression code has {} values, the model needs z_dim = {}",
                 input.z.len(),
                 self.z_dim
-            ));
+            )));
         }
         if input.light.len() != self.n_lights {
-            return Err(format!(
+            return Err(RuntimeError::Input(format!(
                 "light vector has {} lights, the model needs {}",
                 input.light.len(),
                 self.n_lights
-            ));
+            )));
         }
         let b = input.light.batch();
         let light: Vec<f32> = match &input.light {
@@ -291,7 +299,8 @@ impl Decoder {
         let z: Vec<f32> = (0..b).flat_map(|_| input.z.iter().copied()).collect();
         let v: Vec<f32> = (0..b).flat_map(|_| input.view_dir).collect();
         let tensor = |dims: [usize; 2], data: Vec<f32>| {
-            Tensor::from_array((dims, data)).map_err(|e| format!("input tensor: {e}"))
+            Tensor::from_array((dims, data))
+                .map_err(|e| RuntimeError::Input(format!("input tensor: {e}")))
         };
         let feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = vec![
             (INPUT_Z.into(), tensor([b, self.z_dim], z)?.into()),
@@ -301,13 +310,12 @@ impl Decoder {
             ),
             (INPUT_VIEW_DIR.into(), tensor([b, 3], v)?.into()),
         ];
-        let mut session = self
-            .session
-            .lock()
-            .map_err(|_| "the decoder session was poisoned by an earlier panic".to_string())?;
-        let out = session
-            .run(feed)
-            .map_err(|e| format!("ONNX Runtime failed to run the decoders: {e}"))?;
+        let mut session = self.session.lock().map_err(|_| {
+            RuntimeError::Run("the decoder session was poisoned by an earlier panic".into())
+        })?;
+        let out = session.run(feed).map_err(|e| {
+            RuntimeError::Run(format!("ONNX Runtime failed to run the decoders: {e}"))
+        })?;
         let get = |name: &str, per_item: usize| output(&out, name, b * per_item);
         let nv = self.n_prim * self.voxels;
         let vertices = get(OUTPUT_VERTICES, self.n_mesh * 3)?[..self.n_mesh * 3].to_vec();
@@ -360,25 +368,26 @@ impl ExpressionModel {
 
     /// The expression code of `weights` (one per blendshape, the manifest's
     /// order).
-    pub fn run(&self, weights: &[f32]) -> Result<Vec<f32>, String> {
+    pub fn run(&self, weights: &[f32]) -> Result<Vec<f32>, RuntimeError> {
         if weights.len() != self.n_blendshapes {
-            return Err(format!(
+            return Err(RuntimeError::Input(format!(
                 "{} blendshape weights, the expression model takes {}",
                 weights.len(),
                 self.n_blendshapes
-            ));
+            )));
         }
         let input = Tensor::from_array(([1, self.n_blendshapes], weights.to_vec()))
-            .map_err(|e| format!("input tensor: {e}"))?;
+            .map_err(|e| RuntimeError::Input(format!("input tensor: {e}")))?;
         let feed: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
             vec![(INPUT_BLENDSHAPES.into(), input.into())];
-        let mut session = self
-            .session
-            .lock()
-            .map_err(|_| "the expression session was poisoned by an earlier panic".to_string())?;
-        let out = session
-            .run(feed)
-            .map_err(|e| format!("ONNX Runtime failed to run the expression model: {e}"))?;
+        let mut session = self.session.lock().map_err(|_| {
+            RuntimeError::Run("the expression session was poisoned by an earlier panic".into())
+        })?;
+        let out = session.run(feed).map_err(|e| {
+            RuntimeError::Run(format!(
+                "ONNX Runtime failed to run the expression model: {e}"
+            ))
+        })?;
         Ok(output(&out, OUTPUT_Z, self.z_dim)?.to_vec())
     }
 }

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use travatar::core::package::{MANIFEST_FILE, Package};
 use travatar::core::raymarch::look_at;
-use travatar::{Avatar, AvatarAssetPlugin, AvatarModel, AvatarPrimitives, DecodeState};
+use travatar::{Avatar, AvatarAssetPlugin, AvatarPackage, AvatarPrimitives, DecodeState};
 
 const FIXTURE: &str = "tests/data/tiny.travatar";
 const TIMEOUT: Duration = Duration::from_secs(120);
@@ -85,7 +85,7 @@ fn write_variants(dir: &Path) {
 }
 
 /// Updates `app` until no handle is loading; the final states.
-fn settle(app: &mut App, handles: &[Handle<AvatarModel>]) -> Vec<LoadState> {
+fn settle(app: &mut App, handles: &[Handle<AvatarPackage>]) -> Vec<LoadState> {
     let t0 = Instant::now();
     loop {
         app.update();
@@ -143,13 +143,13 @@ fn loader_refuses_broken_and_mismatched_packages() {
         "count.travatar",
         "decoder.travatar",
     ];
-    let handles: Vec<Handle<AvatarModel>> = {
+    let handles: Vec<Handle<AvatarPackage>> = {
         let server = app.world().resource::<AssetServer>();
         names.iter().map(|n| server.load(*n)).collect()
     };
     let states = settle(&mut app, &handles);
     assert!(matches!(states[0], LoadState::Loaded), "{:?}", states[0]);
-    let models = app.world().resource::<Assets<AvatarModel>>();
+    let models = app.world().resource::<Assets<AvatarPackage>>();
     let good = models.get(&handles[0]).unwrap();
     assert_eq!(good.n_lights(), 356);
     assert_eq!(good.layout.n_prim(), good.manifest.config.n_prim);
@@ -207,8 +207,8 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
     let (good, broken) = {
         let server = app.world().resource::<AssetServer>();
         (
-            server.load::<AvatarModel>("good.travatar"),
-            server.load::<AvatarModel>("decoder.travatar"),
+            server.load::<AvatarPackage>("good.travatar"),
+            server.load::<AvatarPackage>("decoder.travatar"),
         )
     };
     let avatar = app.world_mut().spawn(Avatar::new(good)).id();
@@ -229,6 +229,11 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
         travatar::core::primitives::aabb_of(frame.primitives())
     );
     assert!(world.get::<AvatarPrimitives>(other).is_none());
+    let report = world.get::<DecodeState>(other).unwrap().error();
+    assert!(
+        report.is_some_and(|r| r.contains("failed to load") && r.contains("355")),
+        "the broken package's avatar reports {report:?}"
+    );
     let rgb = f.to_linear_rgb().unwrap();
     let covered = rgb
         .chunks_exact(3)

@@ -9,10 +9,11 @@
 
 mod common;
 
-#[allow(dead_code)] // the example's `main` is not called here
+#[allow(dead_code, reason = "the example's `main` is not called here")]
 #[path = "../examples/puppet.rs"]
 mod puppet;
 
+use bevy::app::PluginGroup;
 use bevy::asset::AssetPlugin;
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
@@ -22,10 +23,14 @@ use std::time::{Duration, Instant};
 use travatar::core::drive::{BlendshapeFrame, CsvClip, LiveLinkPacket, arkit};
 use travatar::core::package::Package;
 use travatar::drive::livelink::{LiveLinkUdpState, head_rotation, weights_in_order};
-use travatar::drive::{ExpressionInput, resolve};
+use travatar::drive::resolve;
+use travatar::error::report;
+use travatar::runtime::LightInput;
 use travatar::{
-    Avatar, AvatarAssetPlugin, AvatarDrive, AvatarDrivePlugin, AvatarModel, BankEntry,
-    LiveLinkClip, LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,
+    Avatar, AvatarAssetPlugin, AvatarDrive, AvatarDrivePlugin, AvatarLightingPlugin, AvatarPackage,
+    AvatarPrimitives, BankEntry, DecodeState, ExpressionInput, LiveLinkClip, LiveLinkCsvDrive,
+    LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive, ResolvedLight, TravatarPlugin,
+    TravatarRenderPlugin,
 };
 
 const FIXTURE: &str = "tests/data/tiny.travatar";
@@ -302,9 +307,9 @@ fn udp_drive_takes_the_newest_packet_and_skips_malformed_ones() {
     assert!((drive_weights(&app, e)[JAW] - 0.125).abs() < 1e-6);
 }
 
-fn fixture_model() -> AvatarModel {
+fn fixture_model() -> AvatarPackage {
     let package = Package::read(&root().join(FIXTURE)).unwrap();
-    AvatarModel::from_package(package, 1).unwrap()
+    AvatarPackage::from_package(package, "tiny.travatar", 1).unwrap()
 }
 
 #[test]
@@ -344,11 +349,11 @@ fn blendshapes_resolve_through_the_expression_model() {
     let mut only_jaw = vec![0.0; arkit::COUNT];
     only_jaw[JAW] = 0.8;
     assert_eq!(weights_in_order(&a, names), only_jaw);
-    let err = resolve(&AvatarDrive::Blendshapes(vec![0.0; 53]), &model).unwrap_err();
+    let err = report(&resolve(&AvatarDrive::Blendshapes(vec![0.0; 53]), &model).unwrap_err());
     assert!(err.contains("53") && err.contains("52"), "{err}");
     let mut nan = vec![0.0; 52];
     nan[3] = f32::NAN;
-    let err = resolve(&AvatarDrive::Blendshapes(nan), &model).unwrap_err();
+    let err = report(&resolve(&AvatarDrive::Blendshapes(nan), &model).unwrap_err());
     assert!(err.contains("not finite"), "{err}");
 }
 
@@ -357,9 +362,9 @@ fn a_package_without_an_expression_model_says_so() {
     let mut package = Package::read(&root().join(FIXTURE)).unwrap();
     package.manifest.expression = None;
     package.expression = None;
-    let model = AvatarModel::from_package(package, 1).unwrap();
+    let model = AvatarPackage::from_package(package, "tiny.travatar", 1).unwrap();
     assert!(model.expression.is_none());
-    let err = resolve(&AvatarDrive::Blendshapes(vec![0.5; 52]), &model).unwrap_err();
+    let err = report(&resolve(&AvatarDrive::Blendshapes(vec![0.5; 52]), &model).unwrap_err());
     assert!(err.contains("no expression model"), "{err}");
     // Other drives still resolve.
     assert_eq!(
@@ -397,9 +402,9 @@ fn puppet_renders_headless_with_the_clip() {
 }
 
 /// Spawns an avatar of `model` played by a ramp clip in `app`.
-fn spawn_clip_avatar(app: &mut App, model: AvatarModel) -> Entity {
+fn spawn_clip_avatar(app: &mut App, model: AvatarPackage) -> Entity {
     let world = app.world_mut();
-    let model = world.resource_mut::<Assets<AvatarModel>>().add(model);
+    let model = world.resource_mut::<Assets<AvatarPackage>>().add(model);
     let clip = world
         .resource_mut::<Assets<LiveLinkClip>>()
         .add(LiveLinkClip(ramp_clip(5)));
@@ -415,7 +420,10 @@ fn a_played_clip_gives_codes_or_one_error() {
     let mut package = Package::read(&root().join(FIXTURE)).unwrap();
     package.manifest.expression = None;
     package.expression = None;
-    let e = spawn_clip_avatar(&mut app, AvatarModel::from_package(package, 1).unwrap());
+    let e = spawn_clip_avatar(
+        &mut app,
+        AvatarPackage::from_package(package, "tiny.travatar", 1).unwrap(),
+    );
     app.update();
     app.update();
     let first = app
@@ -427,7 +435,7 @@ fn a_played_clip_gives_codes_or_one_error() {
     for _ in 0..3 {
         app.update();
         let input = app.world().entity(e).get_ref::<ExpressionInput>().unwrap();
-        let err = input.0.as_ref().unwrap_err();
+        let err = report(input.0.as_ref().unwrap_err());
         assert!(err.contains("no expression model"), "{err}");
         assert_eq!(
             input.last_changed(),
@@ -485,13 +493,13 @@ fn drives_resolve_to_codes_or_say_what_is_wrong() {
         .unwrap(),
         bank[1].z
     );
-    let e = resolve(&AvatarDrive::ExpressionCode(vec![0.0; 3]), &m).unwrap_err();
+    let e = report(&resolve(&AvatarDrive::ExpressionCode(vec![0.0; 3]), &m).unwrap_err());
     assert!(e.contains('3') && e.contains(&z_dim.to_string()), "{e}");
-    let e = resolve(&AvatarDrive::ExpressionCode(vec![f32::NAN; z_dim]), &m).unwrap_err();
+    let e = report(&resolve(&AvatarDrive::ExpressionCode(vec![f32::NAN; z_dim]), &m).unwrap_err());
     assert!(e.contains("not finite"), "{e}");
-    let e = resolve(&AvatarDrive::Bank(BankEntry::Index(bank.len())), &m).unwrap_err();
+    let e = report(&resolve(&AvatarDrive::Bank(BankEntry::Index(bank.len())), &m).unwrap_err());
     assert!(e.contains(&bank.len().to_string()), "{e}");
-    let e = resolve(&AvatarDrive::Bank(BankEntry::Name("nope".into())), &m).unwrap_err();
+    let e = report(&resolve(&AvatarDrive::Bank(BankEntry::Name("nope".into())), &m).unwrap_err());
     assert!(e.contains("\"nope\"") && e.contains(&bank[0].name), "{e}");
     let n = m.manifest.expression.as_ref().unwrap().blendshapes.len();
     match &m.expression {
@@ -503,15 +511,83 @@ fn drives_resolve_to_codes_or_say_what_is_wrong() {
             assert_eq!(z0.len(), z_dim);
             assert!(z0.iter().chain(&z1).all(|v| v.is_finite()));
             assert_ne!(z0, z1, "the weights change nothing");
-            let e = resolve(&AvatarDrive::Blendshapes(vec![0.0; 4]), &m).unwrap_err();
+            let e = report(&resolve(&AvatarDrive::Blendshapes(vec![0.0; 4]), &m).unwrap_err());
             assert!(e.contains('4') && e.contains(&n.to_string()), "{e}");
         }
         other => {
             if std::env::var("TRAVATAR_REQUIRE_ORT").is_ok_and(|v| v == "1") {
                 panic!("ONNX Runtime is required (TRAVATAR_REQUIRE_ORT=1): {other:?}");
             }
-            let e = resolve(&AvatarDrive::Blendshapes(vec![0.0; n]), &m).unwrap_err();
+            let e = report(&resolve(&AvatarDrive::Blendshapes(vec![0.0; n]), &m).unwrap_err());
             assert!(e.contains("blendshape drive"), "{e}");
         }
     }
+}
+
+/// A code for the fixture, neither neutral nor a bank entry.
+fn some_code(z_dim: usize) -> Vec<f32> {
+    (0..z_dim).map(|i| (i as f32 * 0.37).sin()).collect()
+}
+
+/// Sets every avatar's drive to `.0` once, in `Update`.
+#[derive(Resource)]
+struct NextDrive(Option<AvatarDrive>);
+
+fn set_drive(mut next: ResMut<NextDrive>, mut avatars: Query<&mut Avatar>) {
+    if let Some(drive) = next.0.take() {
+        for mut a in &mut avatars {
+            a.drive = drive.clone();
+        }
+    }
+}
+
+#[test]
+fn without_the_lighting_plugin_an_explicit_light_decodes_and_a_drive_decodes_the_same_frame() {
+    if !common::have_runtime("without_the_lighting_plugin") {
+        return;
+    }
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin::default(),
+        TravatarPlugin
+            .build()
+            .disable::<AvatarLightingPlugin>()
+            .disable::<TravatarRenderPlugin>(),
+    ))
+    .insert_resource(NextDrive(None))
+    .add_systems(Update, set_drive);
+    common::finish_plugins(&mut app);
+    let model = fixture_model();
+    let (n, z_dim) = (model.n_lights(), model.manifest.config.z_dim);
+    let world = app.world_mut();
+    let handle = world.resource_mut::<Assets<AvatarPackage>>().add(model);
+    let light = ResolvedLight(Ok(LightInput::Grey(vec![0.5; n])));
+    let e = world.spawn((Avatar::new(handle), light)).id();
+    let t0 = std::time::Instant::now();
+    while app.world().get::<AvatarPrimitives>(e).is_none() {
+        let state = app.world().get::<DecodeState>(e).unwrap();
+        assert!(state.error().is_none(), "{:?}", state.error());
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no decode without the lighting plugin"
+        );
+        app.update();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let state = app.world().get::<DecodeState>(e).unwrap();
+    assert_eq!(state.requested_code(), Some(&vec![0.0; z_dim][..]));
+
+    // A drive changed in `Update` is resolved and its decode started in
+    // the same frame.
+    let code = some_code(z_dim);
+    app.world_mut().resource_mut::<NextDrive>().0 = Some(AvatarDrive::ExpressionCode(code.clone()));
+    app.update();
+    let world = app.world();
+    assert_eq!(world.get::<ExpressionInput>(e).unwrap().0, Ok(code.clone()));
+    assert_eq!(
+        world.get::<DecodeState>(e).unwrap().requested_code(),
+        Some(&code[..]),
+        "the drive set in Update was not decoded in the same frame"
+    );
 }

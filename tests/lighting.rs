@@ -11,21 +11,22 @@ use std::time::{Duration, Instant};
 use travatar::core::envmap::direction::pixel_direction;
 use travatar::core::envmap::{EnvMap, LightVector};
 use travatar::core::package::Package;
+use travatar::error::report;
 use travatar::lighting::convert::*;
 use travatar::lighting::{LightingCache, SourceMap, light_vector};
 use travatar::runtime::LightInput;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarDrivePlugin, AvatarLighting, AvatarLightingPlugin,
-    AvatarModel, LightSource, ResolvedLight,
+    AvatarPackage, LightSource, ResolvedLight,
 };
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn model() -> AvatarModel {
+fn model() -> AvatarPackage {
     let p = Package::read(&root().join("tests/data/tiny.travatar")).unwrap();
-    AvatarModel::from_package(p, 1).unwrap()
+    AvatarPackage::from_package(p, "tiny.travatar", 1).unwrap()
 }
 
 fn total(l: &LightVector) -> f64 {
@@ -168,7 +169,7 @@ fn constant_sources_give_uniform_vectors() {
     let l = light_vector(&brighter, &model, None, &mut cache).unwrap();
     assert_uniform(&l, rgb.map(|v| 2.0 * v), 1e-6, "+1 EV");
     // The camera source without an image says so.
-    let e = light_vector(&rotated, &model, None, &mut cache).unwrap_err();
+    let e = report(&light_vector(&rotated, &model, None, &mut cache).unwrap_err());
     assert!(e.contains("no Skybox"), "{e}");
     // A vector of the wrong length is refused, naming both counts.
     let short = AvatarLighting::vector(LightVector {
@@ -176,7 +177,7 @@ fn constant_sources_give_uniform_vectors() {
         g: vec![1.0; 3],
         b: vec![1.0; 3],
     });
-    let e = light_vector(&short, &model, None, &mut cache).unwrap_err();
+    let e = report(&light_vector(&short, &model, None, &mut cache).unwrap_err());
     assert!(e.contains('3') && e.contains("356"), "{e}");
 }
 
@@ -256,7 +257,7 @@ fn lighting_is_recomputed_only_when_its_inputs_change() {
         AvatarLightingPlugin,
     ))
     .init_asset::<Image>();
-    let handle: Handle<AvatarModel> = app.world().resource::<AssetServer>().load("tiny.travatar");
+    let handle: Handle<AvatarPackage> = app.world().resource::<AssetServer>().load("tiny.travatar");
     let e = app.world_mut().spawn(Avatar::new(handle)).id();
     let t0 = Instant::now();
     while app.world().get::<ResolvedLight>(e).is_none() {
@@ -358,7 +359,7 @@ fn a_turned_avatar_sees_the_map_turned_back() {
     ))
     .init_asset::<Image>();
     let path = root().join("assets/env/forest.exr");
-    let handle: Handle<AvatarModel> = app.world().resource::<AssetServer>().load("tiny.travatar");
+    let handle: Handle<AvatarPackage> = app.world().resource::<AssetServer>().load("tiny.travatar");
     let spawn = |app: &mut App, yaw: f32, head: f32| {
         let mut avatar = Avatar::new(handle.clone());
         avatar.head_pose.rotation = Quat::from_rotation_y(head.to_radians());
@@ -383,10 +384,10 @@ fn a_turned_avatar_sees_the_map_turned_back() {
         other => panic!("{other:?}"),
     };
     let (want_turned, want_straight) = {
-        let h = &app.world().get::<Avatar>(turned).unwrap().model;
+        let h = &app.world().get::<Avatar>(turned).unwrap().package;
         let m = app
             .world()
-            .resource::<Assets<AvatarModel>>()
+            .resource::<Assets<AvatarPackage>>()
             .get(h)
             .unwrap();
         let mut cache = LightingCache::default();

@@ -7,7 +7,7 @@ use bevy::prelude::*;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use travatar::headless::{CaptureSink, finish_plugins};
-use travatar::{Avatar, AvatarModel, DecodeState};
+use travatar::{Avatar, AvatarPackage, DecodeState};
 
 /// Where `cargo xtask demo` exports its avatar.
 pub const DEFAULT_PACKAGE: &str = "assets/demo/avatar.travatar";
@@ -28,8 +28,10 @@ pub struct Args {
 
 impl Args {
     /// Parses the command line; `name` is the example's name.
-    // Not every example calls it: puppet takes its own options out first.
-    #[allow(dead_code)]
+    #[allow(
+        dead_code,
+        reason = "not every example calls it: puppet takes its own options out first"
+    )]
     pub fn parse(name: &str) -> Result<Args, String> {
         Args::parse_from(name, std::env::args().skip(1), "")
     }
@@ -131,7 +133,7 @@ pub fn run_headless(
                     .single(world)
                     .map_err(|e| format!("expected one avatar: {e}"))?;
                 (
-                    avatar.model.clone(),
+                    avatar.package.clone(),
                     state.is_some_and(DecodeState::is_current),
                 )
             };
@@ -141,7 +143,7 @@ pub fn run_headless(
                 return Err(format!("the package did not load: {e}"));
             }
             let no_decoder = world
-                .resource::<Assets<AvatarModel>>()
+                .resource::<Assets<AvatarPackage>>()
                 .get(&model)
                 .and_then(|m| m.decoder.as_ref().err().cloned());
             if let Some(why) = &no_decoder

@@ -10,7 +10,7 @@ use travatar::core::envmap::EnvMap;
 use travatar::headless::{CaptureSink, render_to_image};
 use travatar::lighting::convert::{auto_exposure_gain, equirect_to_cube};
 use travatar::lighting::{LightingCache, light_vector};
-use travatar::{AvatarCamera, AvatarLighting, AvatarModel, LightSource};
+use travatar::{AvatarCamera, AvatarLighting, AvatarPackage, LightSource};
 
 /// Side of the skybox cubemaps, pixels.
 const CUBE_SIZE: usize = 128;
@@ -28,7 +28,7 @@ pub fn load_cube(path: &Path, images: &mut Assets<Image>) -> Result<Handle<Image
 
 /// The automatic-exposure gain the map at `file` gets for `model` (what
 /// the avatar's lighting applies), so the sky can be shown the same way.
-pub fn map_gain(file: &Path, model: &AvatarModel, cache: &mut LightingCache) -> Option<f32> {
+pub fn map_gain(file: &Path, model: &AvatarPackage, cache: &mut LightingCache) -> Option<f32> {
     let raw = AvatarLighting {
         auto_exposure: false,
         exposure_ev: 0.0,

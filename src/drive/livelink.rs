@@ -8,8 +8,9 @@
 //!   (core's [`LiveLinkReceiver`], a background thread keeping the newest
 //!   packet: each frame reads the newest one without blocking).
 //!
-//! Put one of them on an [`Avatar`] entity. Every frame (in `PreUpdate`,
-//! before [`crate::drive::resolve_drive`]) the source's frame becomes the
+//! Put one of them on an [`Avatar`] entity. Every frame (in
+//! [`TravatarSystems::Drive`], before [`crate::drive::resolve_drive`]) the
+//! source's frame becomes the
 //! avatar's [`AvatarDrive::Blendshapes`], the 52 ARKit weights mapped by
 //! name (ASCII case-insensitively) to the package's
 //! `expression.blendshapes` order ([`package_weights`]; a name that is not
@@ -24,8 +25,8 @@
 //! skipped with a warning at most every [`WARNING_INTERVAL`] saying how
 //! many there were.
 
-use crate::asset::AvatarModel;
-use crate::drive::{Avatar, AvatarDrive, ResolveDriveSystems};
+use crate::asset::AvatarPackage;
+use crate::avatar::{Avatar, AvatarDrive, TravatarSystems, configure_sets};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
 use bevy::prelude::*;
@@ -72,7 +73,7 @@ pub fn weights_in_order(frame: &BlendshapeFrame, names: &[String]) -> Vec<f32> {
 /// them ([`weights_in_order`] of its `expression.blendshapes`); ARKit's
 /// order ([`travatar_core::drive::arkit::NAMES`]) when there is no model yet or it has no
 /// expression model.
-pub fn package_weights(frame: &BlendshapeFrame, model: Option<&AvatarModel>) -> Vec<f32> {
+pub fn package_weights(frame: &BlendshapeFrame, model: Option<&AvatarPackage>) -> Vec<f32> {
     match model.and_then(|m| m.manifest.expression.as_ref()) {
         Some(e) => weights_in_order(frame, &e.blendshapes),
         None => frame.weights.to_vec(),
@@ -88,7 +89,7 @@ pub struct LiveLinkFrame(pub BlendshapeFrame);
 pub(crate) fn apply_frame(
     avatar: &mut Mut<Avatar>,
     frame: &BlendshapeFrame,
-    model: Option<&AvatarModel>,
+    model: Option<&AvatarPackage>,
     head: bool,
 ) {
     let drive = AvatarDrive::Blendshapes(package_weights(frame, model));
@@ -219,7 +220,7 @@ pub fn play_csv_drives(
     mut commands: Commands,
     time: Res<Time>,
     clips: Res<Assets<LiveLinkClip>>,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     mut drives: Query<(
         Entity,
         &mut LiveLinkCsvDrive,
@@ -249,7 +250,7 @@ pub fn play_csv_drives(
             drive.position = position;
         }
         let frame = clip.sample(position, drive.looping, 1.0);
-        let model = models.get(&avatar.model);
+        let model = models.get(&avatar.package);
         apply_frame(&mut avatar, &frame, model, drive.head);
         if shown.map(|s| &s.0) != Some(&frame) {
             commands.entity(entity).insert(LiveLinkFrame(frame));
@@ -340,7 +341,7 @@ impl LiveLinkUdpState {
 /// packet's frame.
 pub fn receive_udp_drives(
     mut commands: Commands,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     mut drives: Query<(
         Entity,
         &LiveLinkUdpDrive,
@@ -389,16 +390,11 @@ pub fn receive_udp_drives(
         }
         // Applied every frame: the mapping changes when the model loads.
         if let Some((frame, _)) = &state.last {
-            let model = models.get(&avatar.model);
+            let model = models.get(&avatar.package);
             apply_frame(&mut avatar, frame, model, drive.head);
         }
     }
 }
-
-/// The Live Link source systems (in `PreUpdate`, before the drive is
-/// resolved).
-#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct LiveLinkDriveSystems;
 
 /// Registers [`LiveLinkClip`] and its loader, and plays
 /// [`LiveLinkCsvDrive`]s and [`LiveLinkUdpDrive`]s into their avatars.
@@ -406,12 +402,12 @@ pub struct LiveLinkDrivePlugin;
 
 impl Plugin for LiveLinkDrivePlugin {
     fn build(&self, app: &mut App) {
+        configure_sets(app);
         app.init_asset::<LiveLinkClip>()
             .register_asset_loader(LiveLinkClipLoader)
-            .configure_sets(PreUpdate, LiveLinkDriveSystems.before(ResolveDriveSystems))
             .add_systems(
-                PreUpdate,
-                (play_csv_drives, receive_udp_drives).in_set(LiveLinkDriveSystems),
+                PostUpdate,
+                (play_csv_drives, receive_udp_drives).in_set(TravatarSystems::Drive),
             );
     }
 }

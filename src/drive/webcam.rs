@@ -21,8 +21,8 @@
 //! frame; each Bevy frame takes the newest result without waiting. A camera
 //! or model that cannot be opened is logged once; the app keeps running.
 
-use crate::asset::AvatarModel;
-use crate::drive::Avatar;
+use crate::asset::AvatarPackage;
+use crate::avatar::{Avatar, TravatarSystems, configure_sets};
 use crate::drive::livelink::LiveLinkFrame;
 use crate::runtime::environment;
 use bevy::prelude::*;
@@ -97,7 +97,7 @@ struct Input {
 }
 
 fn open_model(drive: &WebcamDrive) -> Result<(Session, Input), String> {
-    let env = environment()?;
+    let env = environment().map_err(|e| e.to_string())?;
     let path = drive.model.display();
     let model = |e: ort::Error| format!("face-blendshape model {path}: {e}");
     let session = Session::builder(env)
@@ -253,7 +253,7 @@ impl WebcamState {
 /// logs its error once, and applies its newest frame.
 pub fn capture_webcam_drives(
     mut commands: Commands,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     mut drives: Query<(Entity, &WebcamDrive, &mut Avatar, Option<&mut WebcamState>)>,
 ) {
     for (entity, drive, mut avatar, state) in &mut drives {
@@ -272,7 +272,7 @@ pub fn capture_webcam_drives(
             state.reported = true;
         }
         if let Some(frame) = latest {
-            let model = models.get(&avatar.model);
+            let model = models.get(&avatar.package);
             super::livelink::apply_frame(&mut avatar, &frame, model, false);
             commands.entity(entity).insert(LiveLinkFrame(frame));
         }
@@ -285,9 +285,10 @@ pub struct WebcamDrivePlugin;
 
 impl Plugin for WebcamDrivePlugin {
     fn build(&self, app: &mut App) {
+        configure_sets(app);
         app.add_systems(
-            PreUpdate,
-            capture_webcam_drives.in_set(super::livelink::LiveLinkDriveSystems),
+            PostUpdate,
+            capture_webcam_drives.in_set(TravatarSystems::Drive),
         );
     }
 }

@@ -23,15 +23,17 @@
 
 pub mod convert;
 
-use crate::asset::AvatarModel;
-use crate::decode::AvatarCamera;
-use crate::drive::Avatar;
+use crate::asset::AvatarPackage;
+use crate::avatar::{
+    Avatar, AvatarCamera, LightingError, ResolvedLight, TravatarSystems, configure_sets,
+    main_camera,
+};
+use crate::error::report;
 use crate::runtime::LightInput;
 use bevy::asset::UntypedAssetId;
 use bevy::light::{EnvironmentMapLight, Skybox};
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
-use bevy::transform::TransformSystems;
 use convert::{auto_exposure_gain, image_to_envmap, scaled};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -60,8 +62,9 @@ pub enum LightSource {
     CameraEnvironment,
 }
 
-/// An avatar's lighting (required by [`Avatar`]; the default is a uniform
-/// environment at the training frames' mean brightness).
+/// An avatar's lighting ([`AvatarLightingPlugin`] makes it a required
+/// component of [`Avatar`]; the default is a uniform environment at the
+/// training frames' mean brightness).
 #[derive(Component, Clone, Debug, PartialEq)]
 pub struct AvatarLighting {
     /// The source.
@@ -104,15 +107,10 @@ impl AvatarLighting {
     }
 }
 
-/// The light vector an avatar's decodes use, or why there is none (logged
-/// once when it appears).
-#[derive(Component, Clone, Debug, PartialEq)]
-pub struct ResolvedLight(pub Result<LightInput, String>);
-
 /// What a [`ResolvedLight`] was computed from, beyond the component itself.
 #[derive(Component, Clone, Debug, PartialEq)]
 pub struct LightingKey {
-    model: AssetId<AvatarModel>,
+    model: AssetId<AvatarPackage>,
     model_generation: u64,
     image: Option<(UntypedAssetId, u64, u32)>,
     head_yaw: i32,
@@ -122,9 +120,9 @@ pub struct LightingKey {
 #[derive(Default)]
 pub struct LightingCache {
     tables: TableCache,
-    files: HashMap<PathBuf, Result<Arc<EnvMap>, String>>,
+    files: HashMap<PathBuf, Result<Arc<EnvMap>, LightingError>>,
     /// Images read as maps, with the generation they were read at.
-    images: HashMap<UntypedAssetId, (u64, Result<Arc<EnvMap>, String>)>,
+    images: HashMap<UntypedAssetId, (u64, Result<Arc<EnvMap>, LightingError>)>,
 }
 
 impl LightingCache {
@@ -136,11 +134,13 @@ impl LightingCache {
         generation: u64,
         image: &Image,
         what: &str,
-    ) -> Result<Arc<EnvMap>, String> {
+    ) -> Result<Arc<EnvMap>, LightingError> {
         match self.images.get(&id) {
             Some((g, m)) if *g == generation => m.clone(),
             _ => {
-                let m = image_to_envmap(image, what).map(Arc::new);
+                let m = image_to_envmap(image, what)
+                    .map(Arc::new)
+                    .map_err(LightingError::Image);
                 self.images.insert(id, (generation, m.clone()));
                 m
             }
@@ -164,10 +164,10 @@ pub struct SourceMap<'a> {
 /// one.
 pub fn light_vector(
     lighting: &AvatarLighting,
-    model: &AvatarModel,
+    model: &AvatarPackage,
     image: Option<SourceMap<'_>>,
     cache: &mut LightingCache,
-) -> Result<LightVector, String> {
+) -> Result<LightVector, LightingError> {
     let n = model.n_lights();
     let dirs = model.light_directions();
     let rotate = lighting.rotation_deg as f64;
@@ -175,9 +175,8 @@ pub fn light_vector(
     let from_map = |map: &EnvMap, rotate: f64, cache: &mut LightingCache| {
         let table = cache
             .tables
-            .get(&dirs, map.width, map.height, CellMode::Sphere, rotate)
-            .map_err(|e| e.to_string())?;
-        table.convert(map, 0.0).map_err(|e| e.to_string())
+            .get(&dirs, map.width, map.height, CellMode::Sphere, rotate)?;
+        Ok::<_, LightingError>(table.convert(map, 0.0)?)
     };
     let raw = match &lighting.source {
         LightSource::Uniform(rgb) => LightVector {
@@ -187,12 +186,12 @@ pub fn light_vector(
         },
         LightSource::Vector(v) => {
             if v.r.len() != n || v.g.len() != n || v.b.len() != n {
-                return Err(format!(
-                    "the light vector has {}/{}/{} (r/g/b) lights, the package has {n}",
-                    v.r.len(),
-                    v.g.len(),
-                    v.b.len()
-                ));
+                return Err(LightingError::VectorLength {
+                    r: v.r.len(),
+                    g: v.g.len(),
+                    b: v.b.len(),
+                    n,
+                });
             }
             if v.r
                 .iter()
@@ -200,18 +199,18 @@ pub fn light_vector(
                 .chain(&v.b)
                 .any(|x| !x.is_finite() || *x < 0.0)
             {
-                return Err("the light vector has negative or non-finite intensities".into());
+                return Err(LightingError::VectorValues);
             }
             v.clone()
         }
         LightSource::Sh(coeffs) => {
-            let table = cache
-                .tables
-                .get(&dirs, SH_TABLE.0, SH_TABLE.1, CellMode::Sphere, rotate)
-                .map_err(|e| e.to_string())?;
+            let table =
+                cache
+                    .tables
+                    .get(&dirs, SH_TABLE.0, SH_TABLE.1, CellMode::Sphere, rotate)?;
             let ch = |c: usize| {
                 sh_to_light_vector(&coeffs[c], table.light_directions(), table.solid_angles())
-                    .map_err(|e| e.to_string())
+                    .map_err(LightingError::from)
             };
             LightVector {
                 r: ch(0)?,
@@ -226,17 +225,15 @@ pub fn light_vector(
                 .or_insert_with(|| {
                     EnvMap::load(path)
                         .map(|(m, _)| Arc::new(m))
-                        .map_err(|e| e.to_string())
+                        .map_err(LightingError::from)
                 })
                 .clone()?;
             from_map(&map, rotate, cache)?
         }
         LightSource::Equirect(_) | LightSource::CameraEnvironment => {
-            let source = image.ok_or_else(|| match lighting.source {
-                LightSource::CameraEnvironment => {
-                    "the main camera has no Skybox or EnvironmentMapLight image".to_string()
-                }
-                _ => "the environment image is not loaded".to_string(),
+            let source = image.ok_or(match lighting.source {
+                LightSource::CameraEnvironment => LightingError::NoCameraEnvironment,
+                _ => LightingError::ImageNotLoaded,
             })?;
             from_map(source.map, image_rotate, cache)?
         }
@@ -246,10 +243,7 @@ pub fn light_vector(
         gain *= auto_exposure_gain(&raw, model.manifest.light_scale.mean_sum);
     }
     if !gain.is_finite() {
-        return Err(format!(
-            "exposure {} EV is out of range",
-            lighting.exposure_ev
-        ));
+        return Err(LightingError::Exposure(lighting.exposure_ev));
     }
     Ok(scaled(&raw, gain))
 }
@@ -317,13 +311,16 @@ fn turns(source: &LightSource) -> bool {
 /// and SH sources are turned against the head's yaw (to whole degrees) so
 /// that the light comes from the same world directions whichever way the
 /// avatar faces.
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "a Bevy system: each argument is one resource or query it reads"
+)]
 pub fn update_lighting(
     mut commands: Commands,
-    models: Res<Assets<AvatarModel>>,
+    models: Res<Assets<AvatarPackage>>,
     images: Res<Assets<Image>>,
     mut image_events: MessageReader<AssetEvent<Image>>,
-    mut model_events: MessageReader<AssetEvent<AvatarModel>>,
+    mut model_events: MessageReader<AssetEvent<AvatarPackage>>,
     mut generations: Local<HashMap<UntypedAssetId, u64>>,
     mut cache: Local<LightingCache>,
     cameras: CameraQuery,
@@ -342,12 +339,12 @@ pub fn update_lighting(
             *generations.entry(id.untyped()).or_default() += 1;
         }
     }
-    let main = crate::decode::main_camera(cameras.iter().map(|(e, c, m, ..)| (e, c, m)));
+    let main = main_camera(cameras.iter().map(|(e, c, m, ..)| (e, c, m)));
     let camera = main
         .and_then(|e| cameras.get(e).ok())
         .map(|(_, _, _, s, l)| (s, l));
     for (entity, avatar, transform, lighting, key, current) in &avatars {
-        let Some(model) = models.get(&avatar.model) else {
+        let Some(model) = models.get(&avatar.package) else {
             continue;
         };
         let handle = source_image(&lighting.source, camera);
@@ -362,9 +359,9 @@ pub fn update_lighting(
             (id, generations.get(&id).copied().unwrap_or(0))
         };
         let new_key = LightingKey {
-            model: avatar.model.id(),
+            model: avatar.package.id(),
             model_generation: generations
-                .get(&avatar.model.id().untyped())
+                .get(&avatar.package.id().untyped())
                 .copied()
                 .unwrap_or(0),
             image: handle.as_ref().map(|(h, yaw)| {
@@ -412,7 +409,7 @@ pub fn update_lighting(
         };
         let light = light.map(|v| LightInput::from_channels(v.r, v.g, v.b));
         if let Err(e) = &light {
-            error!("avatar {entity}: lighting: {e}");
+            error!("avatar {entity}: lighting: {}", report(e));
         }
         commands
             .entity(entity)
@@ -421,16 +418,14 @@ pub fn update_lighting(
 }
 
 /// Keeps every avatar's [`ResolvedLight`] up to date ([`update_lighting`],
-/// in `PostUpdate` before decoding).
+/// in [`TravatarSystems::Light`]); makes [`AvatarLighting`] a required
+/// component of [`Avatar`].
 pub struct AvatarLightingPlugin;
 
 impl Plugin for AvatarLightingPlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(
-            PostUpdate,
-            update_lighting
-                .after(TransformSystems::Propagate)
-                .before(crate::decode::DecodeSystems),
-        );
+        configure_sets(app);
+        app.register_required_components::<Avatar, AvatarLighting>()
+            .add_systems(PostUpdate, update_lighting.in_set(TravatarSystems::Light));
     }
 }

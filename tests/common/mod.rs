@@ -1,7 +1,10 @@
 //! Headless test harness: a Bevy app on lavapipe (or any adapter) that renders
 //! into `Rgba32Float` image targets and reads them back.
 
-#![allow(dead_code)]
+#![allow(
+    dead_code,
+    reason = "each test binary uses only part of the shared harness"
+)]
 
 use bevy::camera::Hdr;
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
@@ -116,5 +119,9 @@ pub fn diff(a: &[f32], b: &[f32]) -> (f32, f32) {
 /// True when ONNX Runtime can be used; else prints why (and panics when
 /// `TRAVATAR_REQUIRE_ORT=1`).
 pub fn have_runtime(test: &str) -> bool {
-    travatar_ort_testing::require(test, travatar::runtime::environment()).is_some()
+    travatar_ort_testing::require(
+        test,
+        travatar::runtime::environment().map_err(|e| e.to_string()),
+    )
+    .is_some()
 }
