@@ -9,12 +9,15 @@
 //!   the shipped default (the demo avatar relit by each shipped map and
 //!   animated by the shipped clip; PNGs and a contact sheet where there is no
 //!   window).
+//! - `cargo xtask layers`: checks that no module imports a module that
+//!   imports it back (`layers.rs`); `cargo xtask test` runs it first.
 //! - `cargo xtask ablation [--preset small|tiny] [--iters N] [--jobs J]
 //!   [--out DIR]`: the paper's Table 2 on the synthetic subject (captures,
 //!   the five fits, eval, a Markdown table).
 
 mod ablation;
 mod demo;
+mod layers;
 mod setup;
 
 use std::process::ExitCode;
@@ -22,9 +25,10 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("test") => setup::test(&args[1..]),
+        Some("test") => layers::run(&[]).and_then(|()| setup::test(&args[1..])),
         Some("demo") => demo::run(&args[1..]),
         Some("ablation") => ablation::run(&args[1..]),
+        Some("layers") => layers::run(&args[1..]),
         Some("setup") => setup::install().map(|_| ()),
         _ => {
             eprintln!(
@@ -34,6 +38,7 @@ fn main() -> ExitCode {
                  demo [--headless] [--out DIR] [--frames N]  the demo avatar relit and animated (PNGs under target/demo/)\n  \
                  ablation [--preset small|tiny] [--iters N] [--jobs J] [--out DIR]\n                  \
                  the paper's Table 2 on the synthetic subject (target/ablation/table.md)\n  \
+                 layers           check that no module imports a module that imports it back\n  \
                  setup            only install what the tests need"
             );
             return ExitCode::from(2);

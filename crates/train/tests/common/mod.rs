@@ -4,7 +4,10 @@
 //! colour is the head's albedo times `w . l`), per-frame background plates,
 //! and two environment-lit test frames.
 
-#![allow(dead_code)]
+#![allow(
+    dead_code,
+    reason = "each test binary uses only part of the shared harness"
+)]
 
 use std::path::{Path, PathBuf};
 
