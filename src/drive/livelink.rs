@@ -27,6 +27,7 @@
 
 use crate::asset::AvatarPackage;
 use crate::avatar::{Avatar, AvatarDrive, TravatarSystems, configure_sets};
+use crate::error::report;
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
 use bevy::prelude::*;
@@ -287,12 +288,23 @@ impl LiveLinkUdpDrive {
     }
 }
 
+/// Why a [`LiveLinkUdpDrive`] has no socket.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot listen for Live Link packets on UDP port {port}")]
+pub struct LiveLinkBindError {
+    /// The port asked for.
+    pub port: u16,
+    /// The operating system's error.
+    #[source]
+    pub error: std::io::Error,
+}
+
 /// The socket of a [`LiveLinkUdpDrive`] (inserted by
 /// [`receive_udp_drives`]; remade when the port changes).
 #[derive(Component)]
 pub struct LiveLinkUdpState {
     port: u16,
-    receiver: Result<LiveLinkReceiver, String>,
+    receiver: Result<LiveLinkReceiver, LiveLinkBindError>,
     last: Option<(BlendshapeFrame, Instant)>,
     malformed_reported: u64,
     last_warning: Option<Instant>,
@@ -302,9 +314,8 @@ impl LiveLinkUdpState {
     fn bind(port: u16) -> LiveLinkUdpState {
         LiveLinkUdpState {
             port,
-            receiver: LiveLinkReceiver::bind(port).map_err(|e| {
-                format!("cannot listen for Live Link packets on UDP port {port}: {e}")
-            }),
+            receiver: LiveLinkReceiver::bind(port)
+                .map_err(|error| LiveLinkBindError { port, error }),
             last: None,
             malformed_reported: 0,
             last_warning: None,
@@ -312,11 +323,8 @@ impl LiveLinkUdpState {
     }
 
     /// The bound address (with the actual port), or why there is no socket.
-    pub fn local_addr(&self) -> Result<SocketAddr, String> {
-        self.receiver
-            .as_ref()
-            .map(LiveLinkReceiver::local_addr)
-            .map_err(Clone::clone)
+    pub fn local_addr(&self) -> Result<SocketAddr, &LiveLinkBindError> {
+        self.receiver.as_ref().map(LiveLinkReceiver::local_addr)
     }
 
     /// The frame of the last packet applied, if any.
@@ -357,7 +365,7 @@ pub fn receive_udp_drives(
                     "avatar {entity}: listening for Live Link on {}",
                     r.local_addr()
                 ),
-                Err(e) => error!("avatar {entity}: {e}"),
+                Err(e) => error!("avatar {entity}: {}", report(e)),
             }
             commands.entity(entity).insert(state);
             continue;
