@@ -15,6 +15,7 @@ pub mod imageio;
 pub mod io;
 pub mod mesh;
 pub mod metrics;
+pub mod names;
 pub mod package;
 pub mod pattern;
 pub mod primitives;

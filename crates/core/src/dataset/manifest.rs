@@ -162,13 +162,24 @@ pub(crate) fn check_split(split: &CameraSplit, rig: &Rig) -> Result<(), String> 
 }
 
 impl Manifest {
-    /// Checks the manifest against the rig (not the files).
+    /// Checks the manifest against the rig (not the files); the template and
+    /// blendshape file names must be one path component
+    /// ([`crate::names::check_path_component`]).
     pub fn validate(&self, rig: &Rig) -> Result<(), String> {
         if self.version != DATASET_VERSION {
             return Err(format!(
                 "version {} is not supported (expected {DATASET_VERSION})",
                 self.version
             ));
+        }
+        // Names joined to the dataset folder: one path component each.
+        for (field, name) in [
+            ("template", &self.template),
+            ("blendshapes", &self.blendshapes),
+        ] {
+            if let Some(name) = name {
+                crate::names::check_path_component(field, name)?;
+            }
         }
         check_gains(&self.gain, rig)?;
         if let Some(c) = rig

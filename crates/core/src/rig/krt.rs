@@ -106,7 +106,8 @@ pub fn read(path: &Path) -> Result<Vec<KrtCamera>> {
 }
 
 /// Parses KRT text; `path` is only used in messages. An empty file (no
-/// cameras) and duplicate names are errors.
+/// cameras), duplicate names and names that are not one path component
+/// ([`crate::names::check_path_component`]) are errors.
 pub fn parse(text: &str, path: &Path) -> Result<Vec<KrtCamera>> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let lines: Vec<&str> = text.lines().map(str::trim).collect();
@@ -134,6 +135,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<KrtCamera>> {
             ));
         }
         let name = words[0].to_string();
+        // The name becomes an image folder's name: one path component.
+        crate::names::check_path_component("camera name", &name).map_err(|m| err(name_line, m))?;
         if let Some(first) = first_seen.insert(name.clone(), name_line) {
             return Err(err(
                 name_line,
@@ -256,6 +259,7 @@ pub fn format(cameras: &[KrtCamera]) -> Result<String> {
                 c.name
             )));
         }
+        crate::names::check_path_component("KRT: camera name", &c.name).map_err(Error::invalid)?;
         let all =
             c.k.iter()
                 .flatten()
@@ -511,6 +515,23 @@ mod tests {
     fn writing_refuses_names_the_format_cannot_hold() {
         let mut c = KrtCamera::from_camera(&stage::cameras()[0]);
         c.name = "front left".into();
-        assert!(format(&[c]).is_err());
+        assert!(format(&[c.clone()]).is_err());
+        c.name = "../../../victim".into();
+        let m = message(format(&[c]).unwrap_err());
+        assert!(m.contains("\"../../../victim\""), "{m}");
+    }
+
+    #[test]
+    fn camera_names_that_are_not_one_path_component_are_refused() {
+        let p = Path::new("some/KRT");
+        for bad in ["../../../victim", "..", "a/b", "/abs", "a\\b"] {
+            let m = message(parse(&SAMPLE.replace("400004", bad), p).unwrap_err());
+            assert!(
+                m.starts_with("some/KRT: KRT: line 10: camera name: ")
+                    && m.contains(&format!("{bad:?}"))
+                    && m.contains("cannot be used as a file or folder name"),
+                "{m}"
+            );
+        }
     }
 }

@@ -111,6 +111,8 @@ impl Camera {
         if self.name.is_empty() {
             return Err(format!("cameras[{i}]: empty name"));
         }
+        // The name is the image folder's name: it must stay one component.
+        crate::names::check_path_component(&format!("cameras[{i}].name"), &self.name)?;
         if self.width == 0 || self.height == 0 {
             return Err(format!(
                 "{at}: width and height must be positive, got {}x{}",
@@ -145,6 +147,18 @@ impl Camera {
             ));
         }
         Ok(())
+    }
+}
+
+/// What kind of JSON value `v` is, for messages ("an array", ...).
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
     }
 }
 
@@ -215,8 +229,21 @@ impl Rig {
 
     /// Parses and validates rig.json text; `path` is only used in messages.
     pub fn from_json(text: &str, path: &Path) -> Result<Rig> {
-        let rig: Rig = serde_json::from_str(text)
-            .map_err(|e| Error::format(path, format!("not a valid rig.json: {e}")))?;
+        let rig: Rig = serde_json::from_str(text).map_err(|e| {
+            // A well-formed file of the wrong shape (an array, a string...)
+            // gets a message about the top level, not about the first value.
+            let top = serde_json::from_str::<serde_json::Value>(text)
+                .ok()
+                .filter(|v| !v.is_object());
+            let message = match top {
+                Some(v) => format!(
+                    "not a valid rig.json: expected an object with \"version\", \"units\", \"lights\" and \"cameras\" at the top level, got {}",
+                    json_kind(&v)
+                ),
+                None => format!("not a valid rig.json: {e}"),
+            };
+            Error::format(path, message)
+        })?;
         rig.validate().map_err(|m| Error::format(path, m))?;
         Ok(rig)
     }
@@ -354,6 +381,49 @@ mod tests {
         );
         assert!(!path.exists());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn camera_names_that_are_not_one_path_component_are_refused() {
+        for bad in ["../../../victim", "a/b", "..", "/abs", "x\\y", "nul\0"] {
+            let mut rig = small_rig();
+            rig.cameras[1].name = bad.into();
+            let m = error_of(&rig);
+            assert!(
+                m.starts_with("x/rig.json: cameras[1].name: ")
+                    && m.contains(&format!("{bad:?}"))
+                    && m.contains("cannot be used as a file or folder name"),
+                "{m}"
+            );
+            // Nor is such a rig written.
+            let dir = temp_dir("badname");
+            let path = dir.join("rig.json");
+            assert!(rig.save(&path).is_err());
+            assert!(!path.exists());
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_top_level_that_is_not_an_object_says_what_was_expected() {
+        for (text, got) in [
+            ("[1, 2]", "an array"),
+            ("\"rig\"", "a string"),
+            ("3", "a number"),
+        ] {
+            let m = Rig::from_json(text, Path::new("x/rig.json"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                m.starts_with("x/rig.json: ")
+                    && m.contains(
+                        "expected an object with \"version\", \"units\", \"lights\" and \"cameras\""
+                    )
+                    && m.contains(got),
+                "{m}"
+            );
+            assert!(!m.contains("expected a string"), "{m}");
+        }
     }
 
     #[test]
