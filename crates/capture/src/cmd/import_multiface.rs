@@ -35,6 +35,7 @@ use travatar_core::dataset::{
     Backgrounds, CameraSplit, DatasetMeta, DatasetWriter, FrameRecord, HeadPose, Lighting,
 };
 use travatar_core::imageio::{ImageFormat, probe, read_srgb_png};
+use travatar_core::names::check_path_component;
 use travatar_core::rig::{RIG_VERSION, Rig, krt, stage};
 
 /// Multiface's capture rate, frames per second.
@@ -75,6 +76,9 @@ fn read_frame_list(path: &Path) -> anyhow::Result<Vec<(String, u64, usize)>> {
                 path.display()
             );
         };
+        // The segment is a folder under images/: one path component.
+        check_path_component("segment", words[0])
+            .map_err(|m| anyhow::anyhow!("{}: line {at}: {m}", path.display()))?;
         if let Some(first) = seen.insert(frame, at) {
             bail!(
                 "{}: line {at}: frame {frame} is listed again (first on line {first})",

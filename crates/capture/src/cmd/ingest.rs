@@ -27,6 +27,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use travatar_core::dataset::{DatasetMeta, DatasetWriter, FrameRecord, Lighting};
 use travatar_core::imageio::{ImageFormat, SampleKind, probe, read_srgb_png};
+use travatar_core::names::check_path_component;
 use travatar_core::pattern::read_schedule;
 use travatar_core::rig::Rig;
 
@@ -164,6 +165,12 @@ pub fn run(args: IngestArgs) -> anyhow::Result<()> {
         read_schedule(&args.schedule, rig.n_lights()).context("cannot read the schedule")?;
     let mut warnings = Vec::new();
     let mut per_camera = Vec::new();
+    // Camera names become folders under RAW_DIR and --out: one component
+    // each (the rig reader checks this too; ingest never writes otherwise).
+    for (i, cam) in rig.cameras.iter().enumerate() {
+        check_path_component(&format!("cameras[{i}].name"), &cam.name)
+            .map_err(|m| anyhow::anyhow!("{}: {m}", args.rig.display()))?;
+    }
     for cam in &rig.cameras {
         let dir = args.raw_dir.join(&cam.name);
         if !dir.is_dir() {
