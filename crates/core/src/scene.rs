@@ -20,7 +20,7 @@
 
 use crate::primitives::Primitive;
 use crate::raymarch::{
-    self, Background, HeadPose, MarchOptions, Rendered, Volume, look_at, voxels_len,
+    self, Background, HeadPose, MarchOptions, Rendered, Volume, look_at, try_voxels_len, voxels_len,
 };
 use crate::rig::Camera;
 use crate::{Error, Result, io};
@@ -205,7 +205,7 @@ impl Scene {
             ));
         }
         let h = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
-        if bytes.len() < 12 + h {
+        if bytes.len() - 12 < h {
             return Err(bad(format!(
                 "header length {h} runs past the end of the file ({} bytes)",
                 bytes.len()
@@ -235,7 +235,7 @@ impl Scene {
                 header.voxels.dtype, header.voxels.layout
             )));
         }
-        let want = voxels_len(header.n_prim, header.m);
+        let want = try_voxels_len(header.n_prim, header.m).map_err(|e| bad(e.to_string()))?;
         if header.voxels.count != want {
             return Err(bad(format!(
                 "voxels.count: {} but n_prim * m^3 * 4 = {want}",
@@ -243,6 +243,7 @@ impl Scene {
             )));
         }
         let data = &bytes[12 + h..];
+        // `try_voxels_len` checked that the byte count `4 * want` fits.
         if data.len() != 4 * want {
             return Err(bad(format!(
                 "voxel data: {} bytes after the header, expected 4 * {want} = {}",

@@ -25,7 +25,13 @@ pub mod table;
 
 pub use bank::EnvLightBank;
 pub use cache::TableCache;
-pub use read::{EnvMap, LoadReport};
+pub use read::{EnvMap, LoadReport, MAX_MAP_HEIGHT, MAX_MAP_WIDTH};
+
+/// Most lights a rig may have for environment lighting ([`CellTable::build`],
+/// `travatar-capture lights`): eight times the project's 356-light stage.
+/// Larger rigs are refused with this limit in the message rather than
+/// drawing cells for hours.
+pub const MAX_LIGHTS: usize = 4096;
 pub use table::{CellMode, CellTable};
 
 use serde::{Deserialize, Serialize};

@@ -61,7 +61,9 @@ pub struct CellTable {
 impl CellTable {
     /// Builds the table for `width x height` maps and the lights at unit
     /// `directions` (rig order), with the map turned by `rotate_deg` about +y
-    /// (equivalently, the lights turned by `-rotate_deg`).
+    /// (equivalently, the lights turned by `-rotate_deg`). Refuses more than
+    /// [`super::MAX_LIGHTS`] lights and maps larger than
+    /// [`super::MAX_MAP_WIDTH`] x [`super::MAX_MAP_HEIGHT`].
     pub fn build(
         directions: &[DVec3],
         width: usize,
@@ -79,8 +81,19 @@ impl CellTable {
                 "environment map size {width}x{height} has no pixels"
             )));
         }
-        if directions.len() > u32::MAX as usize || width > u32::MAX as usize {
-            return Err(Error::invalid("too many lights or pixels for a cell table"));
+        if directions.len() > super::MAX_LIGHTS {
+            return Err(Error::invalid(format!(
+                "the rig has {} lights, more than the {} a cell table is built for",
+                directions.len(),
+                super::MAX_LIGHTS
+            )));
+        }
+        if width > super::MAX_MAP_WIDTH || height > super::MAX_MAP_HEIGHT {
+            return Err(Error::invalid(format!(
+                "environment map size {width}x{height} is larger than the limit of {}x{}",
+                super::MAX_MAP_WIDTH,
+                super::MAX_MAP_HEIGHT
+            )));
         }
         if !rotate_deg.is_finite() {
             return Err(Error::invalid(format!(
@@ -204,7 +217,10 @@ impl CellTable {
     }
 
     /// The light vector of `map`: per light and channel, the solid-angle
-    /// weighted mean radiance of its cell, times `2^exposure_ev`.
+    /// weighted mean radiance of its cell, times `2^exposure_ev`. Sums are
+    /// taken in `f64`; a result that does not fit a finite `f32` (a map of
+    /// huge radiance, a large exposure) is an error naming the light, the
+    /// channel and the value, never an infinite intensity.
     pub fn convert(&self, map: &EnvMap, exposure_ev: f64) -> Result<LightVector> {
         if map.width != self.width || map.height != self.height {
             return Err(Error::invalid(format!(
@@ -224,9 +240,9 @@ impl CellTable {
             for run in &self.runs[self.row_start[j]..self.row_start[j + 1]] {
                 let s = sum_rgb(&row[3 * run.start as usize..3 * run.end as usize]);
                 let a = &mut acc[run.light as usize];
-                a[0] += w * s[0] as f64;
-                a[1] += w * s[1] as f64;
-                a[2] += w * s[2] as f64;
+                a[0] += w * s[0];
+                a[1] += w * s[1];
+                a[2] += w * s[2];
             }
         }
         let gain = exposure_ev.exp2();
@@ -234,6 +250,19 @@ impl CellTable {
             r: vec![0.0; self.n_lights],
             g: vec![0.0; self.n_lights],
             b: vec![0.0; self.n_lights],
+        };
+        let to_f32 = |k: usize, c: usize, v: f64| -> Result<f32> {
+            let x = v as f32;
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(Error::invalid(format!(
+                    "light {k}, channel {}: intensity {v:e} (cell mean radiance times 2^{exposure_ev} EV) \
+                     overflows a 32-bit float (largest {:e}); lower the exposure or scale the map",
+                    ["R", "G", "B"][c],
+                    f32::MAX
+                )))
+            }
         };
         for (k, acc) in acc.iter().enumerate() {
             let (mean, scale) = if self.solid_angle[k] > 0.0 {
@@ -254,31 +283,32 @@ impl CellTable {
                     gain,
                 )
             };
-            out.r[k] = (mean[0] * scale) as f32;
-            out.g[k] = (mean[1] * scale) as f32;
-            out.b[k] = (mean[2] * scale) as f32;
+            out.r[k] = to_f32(k, 0, mean[0] * scale)?;
+            out.g[k] = to_f32(k, 1, mean[1] * scale)?;
+            out.b[k] = to_f32(k, 2, mean[2] * scale)?;
         }
         Ok(out)
     }
 }
 
-/// Sum of the red, green and blue samples of interleaved RGB pixels. Four
-/// pixels (12 floats) at a time so that the compiler vectorises it.
-fn sum_rgb(px: &[f32]) -> [f32; 3] {
-    let mut lanes = [0.0f32; 12];
+/// Sum of the red, green and blue samples of interleaved RGB pixels, in
+/// `f64` (a row of samples near `f32::MAX` must not overflow). Four pixels
+/// (12 floats) at a time so that the compiler vectorises it.
+fn sum_rgb(px: &[f32]) -> [f64; 3] {
+    let mut lanes = [0.0f64; 12];
     let chunks = px.chunks_exact(12);
     let rest = chunks.remainder();
     for c in chunks {
         for (l, v) in lanes.iter_mut().zip(c) {
-            *l += *v;
+            *l += *v as f64;
         }
     }
-    let mut s = [0.0f32; 3];
+    let mut s = [0.0f64; 3];
     for (k, l) in lanes.iter().enumerate() {
         s[k % 3] += *l;
     }
     for (k, v) in rest.iter().enumerate() {
-        s[k % 3] += *v;
+        s[k % 3] += *v as f64;
     }
     s
 }
@@ -395,7 +425,7 @@ mod tests {
         let s = sum_rgb(&px);
         for (c, sum) in s.iter().enumerate() {
             let naive: f32 = px.iter().skip(c).step_by(3).sum();
-            assert!((sum - naive).abs() < 1e-3);
+            assert!((sum - naive as f64).abs() < 1e-3);
         }
     }
 }

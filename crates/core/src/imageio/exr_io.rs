@@ -42,9 +42,21 @@ pub fn write_exr(path: &Path, image: &LinearImage, float: bool) -> Result<()> {
 }
 
 /// Reads an OpenEXR file's first layer: `R`, `G`, `B` (RGB) or `Y` (grey),
-/// half, float or integer samples, as linear radiance.
+/// half, float or integer samples, as linear radiance. The data window is
+/// checked against [`super::MAX_IMAGE_SIDE`] and [`super::MAX_IMAGE_PIXELS`]
+/// before the pixels are read.
 pub fn read_exr(path: &Path) -> Result<LinearImage> {
     let bytes = io::read(path)?;
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
+        .map_err(|e| Error::format(path, format!("not a readable OpenEXR file: {e}")))?;
+    for (k, h) in meta.headers.iter().enumerate() {
+        super::check_image_size(
+            path,
+            &format!("dataWindow of part {k}"),
+            h.layer_size.width() as u64,
+            h.layer_size.height() as u64,
+        )?;
+    }
     let image = exr::prelude::read()
         .no_deep_data()
         .largest_resolution_level()

@@ -13,6 +13,12 @@
 //! - **OpenEXR** ([`ImageFormat::ExrHalf`], [`ImageFormat::ExrFloat`]): the
 //!   radiance itself, no gain. Channels `R`, `G`, `B`, or `Y` for grey.
 //!
+//! **Size limits.** The readers accept images of at most [`MAX_IMAGE_SIDE`]
+//! pixels a side and [`MAX_IMAGE_PIXELS`] pixels in all (16384 x 8192). The
+//! size a file's header claims is checked against these limits before any
+//! pixel memory is allocated; a larger claim is an error naming the file,
+//! the header field and the limit.
+//!
 //! [`probe`] reads only a file's header (PNG IHDR, EXR header) for fast
 //! validation of many files. 8-bit sRGB PNGs (previews, Multiface's frames)
 //! are read, and linearised, by [`read_srgb_png`] only: a dataset never stores
@@ -29,6 +35,26 @@ pub use probe::{ImageInfo, SampleKind, probe};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Most pixels an image may have on either side, for the readers.
+pub const MAX_IMAGE_SIDE: u64 = 16384;
+/// Most pixels an image may have in all, for the readers (16384 x 8192).
+pub const MAX_IMAGE_PIXELS: u64 = 16384 * 8192;
+
+/// Checks an image size claimed by header `field` of the file at `path`
+/// against [`MAX_IMAGE_SIDE`] and [`MAX_IMAGE_PIXELS`].
+pub(crate) fn check_image_size(path: &Path, field: &str, width: u64, height: u64) -> Result<()> {
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE || width * height > MAX_IMAGE_PIXELS {
+        return Err(Error::format(
+            path,
+            format!(
+                "{field}: {width}x{height} pixels is larger than the image limit of \
+                 {MAX_IMAGE_SIDE} pixels a side and {MAX_IMAGE_PIXELS} pixels (16384x8192) in all"
+            ),
+        ));
+    }
+    Ok(())
+}
 
 /// An image of linear radiance: `width * height * channels` values, row by
 /// row from the top, channels interleaved.

@@ -42,6 +42,8 @@ fn decode(path: &Path) -> Result<DynamicImage> {
     let bytes = io::read(path)?;
     let decoder = PngDecoder::new(std::io::Cursor::new(bytes))
         .map_err(|e| Error::format(path, format!("not a readable PNG file: {e}")))?;
+    let (w, h) = image::ImageDecoder::dimensions(&decoder);
+    super::check_image_size(path, "IHDR", w.into(), h.into())?;
     DynamicImage::from_decoder(decoder)
         .map_err(|e| Error::format(path, format!("cannot decode PNG pixels: {e}")))
 }

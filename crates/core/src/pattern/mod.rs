@@ -20,8 +20,8 @@
 pub mod schedule;
 
 pub use schedule::{
-    CAPTURE_FPS, Frame, FrameKind, PlanParams, Planner, frame_time, parse_schedule, plan_schedule,
-    read_schedule, schedule_to_jsonl, write_schedule,
+    CAPTURE_FPS, Frame, FrameKind, MAX_FRAMES, MAX_SCHEDULE_VALUES, PlanParams, Planner,
+    frame_time, parse_schedule, plan_schedule, read_schedule, schedule_to_jsonl, write_schedule,
 };
 
 use crate::rig::Rig;
@@ -33,6 +33,12 @@ pub const DEFAULT_GROUP: usize = 7;
 
 /// Intensity of the lights outside the group in a group-light frame.
 pub const DEFAULT_BASE: f32 = 0.05;
+
+/// Most lights a rig may have for light patterns ([`Neighbours`],
+/// `travatar-capture plan`): eight times the project's 356-light stage. The
+/// neighbour table holds `n (n - 1)` entries (about 200 MB at this limit), so
+/// larger rigs are refused with this limit in the message.
+pub const MAX_LIGHTS: usize = 4096;
 
 /// For every light, the other lights ordered by angle from it (nearest first).
 ///
@@ -61,7 +67,8 @@ impl Neighbours {
     }
 
     /// The table of lights with the given directions (rig order). They need
-    /// not be unit length but must be finite and non-zero.
+    /// not be unit length but must be finite and non-zero; at most
+    /// [`MAX_LIGHTS`] of them.
     pub fn from_directions(directions: &[DVec3]) -> Result<Neighbours> {
         let n = directions.len();
         if n == 0 {
@@ -69,9 +76,9 @@ impl Neighbours {
                 "light patterns need a rig with at least one light, the rig has none",
             ));
         }
-        if n > u32::MAX as usize {
+        if n > MAX_LIGHTS {
             return Err(Error::invalid(format!(
-                "{n} lights are too many for a neighbour table"
+                "the rig has {n} lights, more than the {MAX_LIGHTS} a neighbour table is built for"
             )));
         }
         let mut dirs = Vec::with_capacity(n);

@@ -179,10 +179,19 @@ impl Frame {
     }
 }
 
+/// Most frames a generated schedule may have: 100000 frames, 83 minutes at
+/// [`CAPTURE_FPS`] and ten times the paper's 10200-frame capture.
+pub const MAX_FRAMES: usize = 100_000;
+
+/// Most light values (frames times lights) a generated schedule may hold:
+/// 2^26, about 400 MB of JSON Lines (e.g. 100000 frames of a 671-light rig).
+pub const MAX_SCHEDULE_VALUES: usize = 1 << 26;
+
 /// Parameters of a generated schedule.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanParams {
-    /// Number of frames (>= 1).
+    /// Number of frames (1 to [`MAX_FRAMES`]; frames times lights at most
+    /// [`MAX_SCHEDULE_VALUES`]).
     pub frames: usize,
     /// Lights per group frame (the centre and its `group - 1` nearest).
     pub group: usize,
@@ -245,6 +254,22 @@ impl<'a> Planner<'a> {
             return Err(Error::invalid(
                 "a schedule needs at least 1 frame, 0 were asked for",
             ));
+        }
+        if params.frames > MAX_FRAMES {
+            return Err(Error::invalid(format!(
+                "{} frames were asked for, more than the maximum of {MAX_FRAMES} frames per schedule \
+                 ({:.0} minutes at {CAPTURE_FPS} fps); plan a long session as several schedules",
+                params.frames,
+                MAX_FRAMES as f64 / CAPTURE_FPS / 60.0
+            )));
+        }
+        if params.frames.saturating_mul(n) > MAX_SCHEDULE_VALUES {
+            return Err(Error::invalid(format!(
+                "{} frames of {n} lights are {} light values, more than the maximum of \
+                 {MAX_SCHEDULE_VALUES} per schedule",
+                params.frames,
+                params.frames.saturating_mul(n)
+            )));
         }
         check_group_size(params.group, n)?;
         check_base(params.base)?;

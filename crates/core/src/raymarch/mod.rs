@@ -41,7 +41,7 @@ mod tests;
 
 pub use camera::{ModelRay, Ray, camera_rays, look_at, pixel_ray};
 pub use forward::Accum;
-pub use sample::{voxel_offset, voxels_len};
+pub use sample::{try_voxels_len, voxel_offset, voxels_len};
 
 use crate::primitives::Primitive;
 use crate::rig::Camera;
@@ -243,7 +243,7 @@ pub fn validate(pose: &HeadPose, volume: &Volume, opts: &MarchOptions) -> Result
         ));
     }
     let n = volume.primitives.len();
-    let want = voxels_len(n, volume.m);
+    let want = try_voxels_len(n, volume.m).map_err(|e| Error::invalid(format!("volume: {e}")))?;
     if volume.voxels.len() != want {
         return Err(Error::invalid(format!(
             "volume: {} voxel floats, expected n_prim * m^3 * 4 = {n} * {}^3 * 4 = {want}",
@@ -270,6 +270,7 @@ pub fn validate(pose: &HeadPose, volume: &Volume, opts: &MarchOptions) -> Result
             )));
         }
     }
+    // Fits: `want` (a multiple of it) was computed with checked arithmetic.
     let per = volume.m * volume.m * volume.m * 4;
     // Blocks checked without branching (so the check vectorises), then the
     // first bad block searched for the value to report.

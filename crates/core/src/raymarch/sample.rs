@@ -33,8 +33,31 @@ pub fn voxel_offset(prim: usize, m: usize, x: usize, y: usize, z: usize) -> usiz
 }
 
 /// Number of `f32`s holding `n_prim` primitives of `m^3` RGBA voxels.
+///
+/// For sizes the program chose itself. Panics when the count overflows
+/// `usize`; sizes read from a file or a flag go through
+/// [`try_voxels_len`], which returns an error instead.
 pub fn voxels_len(n_prim: usize, m: usize) -> usize {
-    n_prim * m * m * m * CHANNELS
+    match try_voxels_len(n_prim, m) {
+        Ok(n) => n,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// Number of `f32`s holding `n_prim` primitives of `m^3` RGBA voxels, with
+/// checked arithmetic: an error naming `n_prim` and `m` when
+/// `n_prim * m^3 * 4` (or its size in bytes) overflows `usize`.
+pub fn try_voxels_len(n_prim: usize, m: usize) -> crate::Result<usize> {
+    m.checked_mul(m)
+        .and_then(|v| v.checked_mul(m))
+        .and_then(|v| v.checked_mul(n_prim))
+        .and_then(|v| v.checked_mul(CHANNELS))
+        .filter(|v| v.checked_mul(std::mem::size_of::<f32>()).is_some())
+        .ok_or_else(|| {
+            crate::Error::invalid(format!(
+                "n_prim * m^3 * 4 = {n_prim} * {m}^3 * 4 voxel floats overflows the address space"
+            ))
+        })
 }
 
 /// Continuous voxel coordinate (before clamping) of local coordinate `y` in a
