@@ -68,7 +68,7 @@ enum Command {
         /// Seed of initialisation, data order, rays and noise.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Checkpoint every N iterations (also at the end and on Ctrl-C; 0: only then).
+        /// Checkpoint every N iterations (also at the end and on Ctrl-C or SIGTERM; 0: only then).
         #[arg(long, default_value_t = 500)]
         checkpoint_every: u64,
         /// Write a preview PNG every N iterations (0: never).
@@ -173,13 +173,15 @@ fn run() -> anyhow::Result<i32> {
         } => {
             let stop = Arc::new(AtomicBool::new(false));
             let s = stop.clone();
+            // Ctrl-C, SIGTERM and SIGHUP (ctrlc's `termination` feature)
+            // all stop the fit after the current iteration, with a checkpoint.
             ctrlc::set_handler(move || {
                 if s.swap(true, Ordering::SeqCst) {
                     eprintln!("second interrupt: exiting without a checkpoint");
                     std::process::exit(130);
                 }
                 eprintln!(
-                    "interrupt: finishing the iteration and writing a checkpoint (Ctrl-C again to abort)"
+                    "interrupt or termination signal: finishing the iteration and writing a checkpoint (Ctrl-C again to abort)"
                 );
             })?;
             let patch = match patch {

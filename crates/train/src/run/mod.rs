@@ -46,6 +46,57 @@ pub mod files {
     pub const PREVIEW: &str = "preview";
 }
 
+/// The run file a temporary file of an atomic write
+/// ([`travatar_core::io::write_atomic`]: `.<name>.tmp-<pid>`) was for, and
+/// the writer's process id; `None` for any other name.
+fn temp_file_of(name: &str) -> Option<(&str, u32)> {
+    let (base, pid) = name.strip_prefix('.')?.rsplit_once(".tmp-")?;
+    let pid: u32 = pid.parse().ok()?;
+    let known = [
+        files::RUN,
+        files::TEMPLATE,
+        files::CHECKPOINT,
+        files::LOSSES,
+        files::PLOT,
+        files::TIMING,
+    ];
+    known.contains(&base).then_some((base, pid))
+}
+
+/// True when process `pid` may still be running (and writing its
+/// temporary file): this process, or on Linux a process in `/proc`.
+fn may_be_writing(pid: u32) -> bool {
+    pid == std::process::id()
+        || (cfg!(target_os = "linux") && Path::new(&format!("/proc/{pid}")).exists())
+}
+
+/// Removes the temporary files that atomic writes of run files
+/// (`.checkpoint.bin.tmp-<pid>`, `.run.json.tmp-<pid>`, ...) left in `run`
+/// when their process was killed mid-write; files of a process that is still
+/// running are kept. Returns the files removed.
+pub fn remove_stale_temp_files(run: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut removed = Vec::new();
+    let entries = match std::fs::read_dir(run) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(removed),
+        Err(e) => anyhow::bail!("{}: cannot list the run folder: {e}", run.display()),
+    };
+    for e in entries {
+        let e = e.map_err(|e| anyhow::anyhow!("{}: {e}", run.display()))?;
+        let name = e.file_name();
+        let Some((_, pid)) = name.to_str().and_then(temp_file_of) else {
+            continue;
+        };
+        if may_be_writing(pid) || !e.path().is_file() {
+            continue;
+        }
+        std::fs::remove_file(e.path())
+            .map_err(|err| anyhow::anyhow!("{}: cannot remove: {err}", e.path().display()))?;
+        removed.push(e.path());
+    }
+    Ok(removed)
+}
+
 /// How the template was placed on the subject at initialisation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TemplateFit {
@@ -135,5 +186,22 @@ impl RunInfo {
         text.push('\n');
         travatar_core::io::write_atomic(&run.join(files::RUN), text.as_bytes())?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temporary_files_of_run_files_are_recognised() {
+        assert_eq!(
+            temp_file_of(".checkpoint.bin.tmp-1234"),
+            Some(("checkpoint.bin", 1234))
+        );
+        assert_eq!(temp_file_of(".run.json.tmp-7"), Some(("run.json", 7)));
+        assert_eq!(temp_file_of("checkpoint.bin.tmp-7"), None);
+        assert_eq!(temp_file_of(".notes.txt.tmp-7"), None);
+        assert_eq!(temp_file_of(".checkpoint.bin.tmp-x"), None);
     }
 }

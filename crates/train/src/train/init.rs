@@ -243,7 +243,8 @@ pub fn model_units(mesh: &Mesh, origin: DVec3, volradius: f32) -> Vec<Vec3> {
 /// than 0.02 of the image's maximum in some channel; every pixel without
 /// plates) divided by the frame's mean light intensity: the run's
 /// `AvatarConfig::radiance_per_light`, so that the first renders have the
-/// subject's brightness. 0.5 when nothing is measurable.
+/// subject's brightness. 0.5 when nothing is measurable; an error that
+/// names the dataset, frames and cameras when the images examined are black.
 pub fn radiance_per_light(ds: &Dataset, cameras: &[String]) -> Result<f32> {
     let frames = ds.frames();
     let picks: Vec<usize> = (0..8.min(frames.len()))
@@ -251,6 +252,7 @@ pub fn radiance_per_light(ds: &Dataset, cameras: &[String]) -> Result<f32> {
         .collect();
     let plates = ds.manifest().backgrounds != Backgrounds::None;
     let (mut sum, mut count) = (0.0f64, 0usize);
+    let (mut brightest, mut examined) = (0.0f32, 0usize);
     for &fi in &picks {
         let f = &frames[fi];
         let mean_light =
@@ -266,7 +268,10 @@ pub fn radiance_per_light(ds: &Dataset, cameras: &[String]) -> Result<f32> {
                 None
             };
             let ch = img.channels as usize;
-            let peak = img.data.iter().copied().fold(0.0f32, f32::max).max(1e-6);
+            let max = img.data.iter().copied().fold(0.0f32, f32::max);
+            brightest = brightest.max(max);
+            examined += 1;
+            let peak = max.max(1e-6);
             for (p, px) in img.data.chunks_exact(ch).enumerate() {
                 let fg = match &bg {
                     Some(b) => {
@@ -286,9 +291,32 @@ pub fn radiance_per_light(ds: &Dataset, cameras: &[String]) -> Result<f32> {
             }
         }
     }
-    Ok(if count == 0 {
+    let examined_what = || {
+        let indices: Vec<String> = picks.iter().map(|&i| frames[i].index.to_string()).collect();
+        format!(
+            "frames {} of cameras {}",
+            indices.join(", "),
+            cameras.join(", ")
+        )
+    };
+    if examined > 0 && brightest <= 0.0 {
+        bail!(
+            "dataset {}: the images are black (every pixel is 0 in {}): an all-black capture has nothing to fit; check the exposure, the lights, the camera gains and that these are the capture's images",
+            ds.dir().display(),
+            examined_what()
+        );
+    }
+    let radiance = if count == 0 {
         0.5
     } else {
         (sum / count as f64) as f32
-    })
+    };
+    if !(radiance.is_finite() && radiance > 0.0) {
+        bail!(
+            "dataset {}: the subject is black (the pixels that differ from the background plates are 0 in {}); nothing lit to fit: check the exposure, the lights and the camera gains",
+            ds.dir().display(),
+            examined_what()
+        );
+    }
+    Ok(radiance)
 }

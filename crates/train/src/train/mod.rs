@@ -14,8 +14,10 @@
 //!
 //! Around it: a progress bar (iteration, loss terms, rays/s, ETA), the loss
 //! CSV and its plot, preview PNGs, atomic checkpoints every
-//! `checkpoint_every` iterations, at the end and on Ctrl-C, and an exact
-//! resume (see [`crate::checkpoint`] and [`sampler`]).
+//! `checkpoint_every` iterations, at the end and on Ctrl-C or SIGTERM, and an
+//! exact resume (see [`crate::checkpoint`] and [`sampler`]; a run stopped
+//! before its first checkpoint resumes from iteration 0). A new run refuses
+//! a non-empty `--out` that is not a run.
 //!
 //! The run is set up or resumed by [`state`] (the template placed by
 //! [`init`], the model started by [`model_init`], the `nl-ts` teacher of
@@ -157,9 +159,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         teacher,
     } = state;
     let mut objective = Objective::new(&info, &ds, &template, opts, &device)?.with_teacher(teacher);
-    if let Some(extra) = opts
-        .resume
-        .then(|| Checkpoint::load(&opts.out.join(files::CHECKPOINT)))
+    // A resumed run without a checkpoint yet starts from iteration 0.
+    let checkpoint = opts.out.join(files::CHECKPOINT);
+    if let Some(extra) = (opts.resume && checkpoint.exists()).then(|| Checkpoint::load(&checkpoint))
     {
         objective.load_state(&extra?, &device)?;
     }

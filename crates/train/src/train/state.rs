@@ -16,7 +16,7 @@ use super::{CREATED_BY, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
-use crate::run::{RUN_VERSION, RunInfo, TwoStage, files, load_checkpoint};
+use crate::run::{RUN_VERSION, RunInfo, TwoStage, files, load_checkpoint, remove_stale_temp_files};
 
 fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarConfig> {
     let preset = AvatarConfig::preset(&opts.preset)?;
@@ -134,6 +134,20 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
             out.display()
         );
     }
+    if out.exists() {
+        remove_stale_temp_files(out)?;
+        let mut entries =
+            std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
+        if let Some(first) = entries.next() {
+            let first = first.with_context(|| format!("reading {}", out.display()))?;
+            bail!(
+                "refusing to start a run in {}: the folder is not empty (it has {:?}) and is not a run (it has no {}), so its files could be overwritten; pass an empty or new folder as --out, or --resume for a run",
+                out.display(),
+                first.file_name(),
+                files::RUN
+            );
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let preset = AvatarConfig::preset(&opts.preset)?;
     let (mesh, source) = init::template_mesh(ds, preset.n_mesh)?;
@@ -217,7 +231,47 @@ fn with_teacher(
     Ok((info, Some(loaded)))
 }
 
-/// Loads the run in `opts.out` for a resume, refusing a dataset that differs.
+/// A run folder with `run.json` and `template.glb` but no checkpoint (the
+/// fit was stopped before its first one): the model initialised as
+/// [`new_run`] initialised it, at iteration 0.
+fn restart_run(
+    opts: &FitOptions,
+    ds: &Dataset,
+    device: &Device,
+    info: RunInfo,
+) -> Result<RunState> {
+    let out = &opts.out;
+    let template_path = out.join(files::TEMPLATE);
+    let template = load_gltf(&template_path).with_context(|| {
+        format!(
+            "{} has {} but no {}: restarting it from iteration 0 needs its template",
+            out.display(),
+            files::RUN,
+            files::CHECKPOINT
+        )
+    })?;
+    let teacher = match &info.two_stage {
+        Some(stage) => Some(teacher::Teacher::open(stage, &info, ds, device)?),
+        None => None,
+    };
+    device.seed(info.seed);
+    let mc = AvatarModelConfig::from_avatar(&info.config, ds.rig().cameras.len())?;
+    let origin = glam::DVec3::from_array(info.template.origin);
+    let tv = init::model_units(&template, origin, info.config.volradius_mm);
+    let model = init_opacity(zero_pose_head(mc.init(device)), info.config.n_prim)
+        .with_template(template_tensor(&tv, device));
+    Ok(RunState {
+        info,
+        template,
+        model,
+        optim: AdamConfig::new().init(),
+        iteration: 0,
+        teacher,
+    })
+}
+
+/// Loads the run in `opts.out` for a resume, refusing a dataset that differs;
+/// a run without a checkpoint yet starts again from iteration 0.
 pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
     let out = &opts.out;
     let info = RunInfo::load(out)?;
@@ -258,7 +312,18 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             opts.variant.name()
         );
     }
+    if opts.teacher.is_some() || opts.env_dir.is_some() {
+        bail!(
+            "--teacher and --env-dir start an nl-ts run; a resume uses the run's own (leave them out)"
+        );
+    }
+    remove_stale_temp_files(out)?;
     let path = out.join(files::CHECKPOINT);
+    if !path.exists() {
+        // Stopped before its first checkpoint: start the run over from
+        // iteration 0 exactly as `new_run` did (same seed, same template).
+        return restart_run(opts, ds, device, info);
+    }
     let ckpt = Checkpoint::load(&path)?;
     if ckpt.meta.dataset != info.fingerprint || ckpt.meta.config != info.config {
         bail!(
@@ -269,11 +334,6 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
     }
     let (model, optim) = load_checkpoint(&ckpt, &info, device, &path)?;
     let template = load_gltf(&out.join(files::TEMPLATE))?;
-    if opts.teacher.is_some() || opts.env_dir.is_some() {
-        bail!(
-            "--teacher and --env-dir start an nl-ts run; a resume uses the run's own (leave them out)"
-        );
-    }
     let teacher = match &info.two_stage {
         Some(stage) => Some(teacher::Teacher::open(stage, &info, ds, device)?),
         None => None,
