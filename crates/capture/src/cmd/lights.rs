@@ -1,9 +1,14 @@
 //! `travatar-capture lights`: the light vector of an environment map for a
 //! rig, printed as `{"r": [...], "g": [...], "b": [...]}` (rig order).
+//!
+//! Limits: rigs of at most [`envmap::MAX_LIGHTS`] lights, maps of at most
+//! [`envmap::MAX_MAP_WIDTH`] x [`envmap::MAX_MAP_HEIGHT`] pixels. Every
+//! printed intensity is finite: a map or exposure whose light vector
+//! overflows 32-bit floats fails, naming the light and channel.
 
 use anyhow::Context;
 use std::path::PathBuf;
-use travatar_core::envmap::{CellMode, CellTable, EnvMap, cells_png};
+use travatar_core::envmap::{self, CellMode, CellTable, EnvMap, cells_png};
 use travatar_core::rig::Rig;
 
 /// How light cells are drawn on the sphere.
@@ -41,13 +46,17 @@ pub struct LightsArgs {
 /// Runs `travatar-capture lights`.
 pub fn run(args: LightsArgs) -> anyhow::Result<()> {
     let rig = Rig::load(&args.rig)?;
-    let (map, report) = EnvMap::load(&args.env)?;
-    if report.clamped_negative > 0 {
-        eprintln!(
-            "warning: {}: {} negative samples (lossy compression) clamped to 0",
-            args.env.display(),
-            report.clamped_negative
+    if rig.n_lights() > envmap::MAX_LIGHTS {
+        anyhow::bail!(
+            "rig {}: {} lights, more than the {} that `lights` supports",
+            args.rig.display(),
+            rig.n_lights(),
+            envmap::MAX_LIGHTS
         );
+    }
+    let (map, report) = EnvMap::load(&args.env)?;
+    if let Some(w) = report.negative_warning(&args.env.display().to_string()) {
+        eprintln!("warning: {w}");
     }
     let mode = match args.mode {
         Mode::Sphere => CellMode::Sphere,
@@ -76,7 +85,18 @@ pub fn run(args: LightsArgs) -> anyhow::Result<()> {
             ids.join(", ")
         );
     }
-    let light = table.convert(&map, args.exposure)?;
+    let light = table
+        .convert(&map, args.exposure)
+        .with_context(|| format!("{} at {} EV", args.env.display(), args.exposure))?;
+    for (c, values) in [("r", &light.r), ("g", &light.g), ("b", &light.b)] {
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            anyhow::bail!(
+                "{}: light {k}, channel {c} is {} (not finite); nothing printed",
+                args.env.display(),
+                values[k]
+            );
+        }
+    }
     if let Some(path) = &args.cells_png {
         cells_png::write_png(&map, &table, path)?;
     }

@@ -2,6 +2,11 @@
 //! [--seed S] --out SCHEDULE.jsonl`: a capture schedule of group-light frames
 //! (the paper's protocol, see `travatar_core::pattern::schedule`), written
 //! atomically as JSON Lines.
+//!
+//! Limits: at most [`pattern::MAX_FRAMES`] frames and
+//! [`pattern::MAX_SCHEDULE_VALUES`] light values (frames times lights), rigs
+//! of at most [`pattern::MAX_LIGHTS`] lights; larger requests are refused
+//! before anything is generated.
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -18,7 +23,8 @@ pub struct PlanArgs {
     /// The rig (rig.json): its lights, in order, are the light vector.
     #[arg(long, value_name = "RIG.json")]
     pub rig: PathBuf,
-    /// Number of frames to plan (at 20 fps; the paper captures 10200).
+    /// Number of frames to plan (at 20 fps; the paper captures 10200; at most
+    /// 100000).
     #[arg(long, value_name = "N")]
     pub frames: usize,
     /// Lights per group frame: a centre and its nearest neighbours at full power.
@@ -38,6 +44,14 @@ pub struct PlanArgs {
 /// Runs `travatar-capture plan`.
 pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     let rig = Rig::load(&args.rig).context("cannot read the rig")?;
+    if rig.n_lights() > pattern::MAX_LIGHTS {
+        anyhow::bail!(
+            "rig {}: {} lights, more than the {} that `plan` supports",
+            args.rig.display(),
+            rig.n_lights(),
+            pattern::MAX_LIGHTS
+        );
+    }
     let neighbours =
         Neighbours::new(&rig).with_context(|| format!("rig {}", args.rig.display()))?;
     let params = PlanParams {

@@ -26,13 +26,38 @@ pub struct RenderSceneArgs {
     /// Write an 8-bit sRGB preview instead of 16-bit linear.
     #[arg(long)]
     pub srgb: bool,
-    /// Linear background colour `R,G,B`, replacing the scene's (black when
+    /// Linear background colour `R,G,B` (one argument, e.g. `0,0.5,1`:
+    /// three finite non-negative numbers), replacing the scene's (black when
     /// the scene has none).
-    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "R,G,B")]
-    pub background: Option<Vec<f32>>,
+    #[arg(long, value_parser = parse_rgb, value_name = "R,G,B")]
+    pub background: Option<[f32; 3]>,
     /// Also write the accumulated alpha to this PNG (16-bit grey in RGB).
     #[arg(long, value_name = "PNG")]
     pub alpha_out: Option<PathBuf>,
+}
+
+/// Parses `R,G,B`: three comma-separated finite non-negative numbers.
+fn parse_rgb(text: &str) -> Result<[f32; 3], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [r, g, b] = parts.as_slice() else {
+        return Err(format!(
+            "expected R,G,B (three comma-separated numbers, e.g. 0,0.5,1), got {text:?} ({} values)",
+            parts.len()
+        ));
+    };
+    let mut out = [0.0f32; 3];
+    for (o, (name, v)) in out.iter_mut().zip([("R", r), ("G", g), ("B", b)]) {
+        let x: f32 = v
+            .parse()
+            .map_err(|_| format!("{name} of {text:?}: {v:?} is not a number"))?;
+        if !(x.is_finite() && x >= 0.0) {
+            return Err(format!(
+                "{name} of {text:?}: {x} must be finite and non-negative"
+            ));
+        }
+        *o = x;
+    }
+    Ok(out)
 }
 
 /// Runs `travatar-capture render-scene`; prints the render's counters as JSON.
@@ -48,11 +73,8 @@ pub fn run(args: RenderSceneArgs) -> anyhow::Result<()> {
         );
     };
     let mut scene = Scene::load(&args.scene)?;
-    if let Some(bg) = &args.background {
-        if bg.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-            bail!("--background: expected three non-negative numbers, got {bg:?}");
-        }
-        scene.background = Some([bg[0], bg[1], bg[2]]);
+    if let Some(bg) = args.background {
+        scene.background = Some(bg);
     }
     let start = Instant::now();
     let img = scene
@@ -123,7 +145,7 @@ mod tests {
             camera: camera.into(),
             out: dir.join("head.png"),
             srgb: false,
-            background: Some(vec![0.0, 0.5, 1.0]),
+            background: Some([0.0, 0.5, 1.0]),
             alpha_out: Some(dir.join("alpha.png")),
         };
         run(args("demo")).unwrap();
@@ -136,5 +158,22 @@ mod tests {
         let e = run(args("nope")).unwrap_err().to_string();
         assert!(e.contains("no camera named \"nope\""), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn background_parses_the_documented_form() {
+        assert_eq!(parse_rgb("0,0.5,1"), Ok([0.0, 0.5, 1.0]));
+        assert_eq!(parse_rgb(" 2 , 3,4 "), Ok([2.0, 3.0, 4.0]));
+        for bad in [
+            "0,0.5",
+            "0,0.5,1,2",
+            "0,x,1",
+            "0,-1,1",
+            "0,inf,1",
+            "0,NaN,1",
+            "",
+        ] {
+            assert!(parse_rgb(bad).is_err(), "{bad:?}");
+        }
     }
 }
