@@ -37,6 +37,11 @@ pub const REPORT_FILE: &str = "expression.json";
 /// Negative slope of the MLP's LeakyReLUs.
 pub const SLOPE: f64 = 0.2;
 
+/// Widest hidden layer [`fit_expression`] accepts.
+pub const MAX_HIDDEN: usize = 4096;
+/// Most Adam steps [`fit_expression`] accepts.
+pub const MAX_STEPS: usize = 1_000_000;
+
 /// Options of `travatar-train expression`.
 #[derive(Clone, Debug)]
 pub struct ExpressionOptions {
@@ -44,11 +49,11 @@ pub struct ExpressionOptions {
     pub run: PathBuf,
     /// Dataset with `blendshapes.csv` (the run's or another take of the subject).
     pub data: PathBuf,
-    /// Hidden width of the MLP.
+    /// Hidden width of the MLP, 1 to [`MAX_HIDDEN`].
     pub hidden: usize,
-    /// Adam steps (full batch).
+    /// Adam steps (full batch), 1 to [`MAX_STEPS`].
     pub steps: usize,
-    /// Adam learning rate.
+    /// Adam learning rate: finite and > 0.
     pub lr: f64,
     /// Seed of the initialisation.
     pub seed: u64,
@@ -215,8 +220,38 @@ fn mse(a: &[f32], b: &[f32]) -> f64 {
         / n
 }
 
-/// Runs `travatar-train expression`.
+impl ExpressionOptions {
+    /// Checks the sizes and the learning rate: `hidden` in 1..=[`MAX_HIDDEN`],
+    /// `steps` in 1..=[`MAX_STEPS`], `lr` finite and > 0.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_HIDDEN).contains(&self.hidden) {
+            bail!(
+                "--hidden {}: the hidden width must be between 1 and {MAX_HIDDEN}",
+                self.hidden
+            );
+        }
+        if !(1..=MAX_STEPS).contains(&self.steps) {
+            bail!(
+                "--steps {}: the number of Adam steps must be between 1 and {MAX_STEPS}",
+                self.steps
+            );
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!(
+                "--lr {}: the learning rate must be a finite number > 0",
+                self.lr
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Runs `travatar-train expression`. The options are checked first
+/// ([`ExpressionOptions::validate`]); a fit whose loss, predictions or
+/// weights are not finite fails, naming what diverged, and leaves the run's
+/// earlier `expression.safetensors` and `expression.json` as they were.
 pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
+    opts.validate()?;
     let FittedRun {
         info, ds, model, ..
     } = open_fitted(&opts.run, Some(&opts.data))?;
@@ -281,6 +316,14 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if !train_mse.is_finite() {
+        bail!(
+            "the expression fit diverged: training MSE is {train_mse} after {} steps at --lr {:e}; \
+             nothing written (try a smaller --lr)",
+            opts.steps,
+            opts.lr
+        );
+    }
     let mlp = mlp.valid();
     let x_held = Tensor::<2>::from_data(TensorData::new(xh, [nh, d]), &plain);
     let pred: Vec<f32> = mlp
@@ -304,6 +347,15 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
         mean_z_mse: mse(&mean_rep, &zh),
         train_mse,
     };
+    for (what, v) in [
+        ("held-out MSE", report.held_out_mse),
+        ("zero-z MSE", report.zero_z_mse),
+        ("mean-z MSE", report.mean_z_mse),
+    ] {
+        if !v.is_finite() {
+            bail!("the expression fit's {what} is {v}: nothing written");
+        }
+    }
     save(&mlp, &opts.run)?;
     travatar_core::io::write_atomic(
         &opts.run.join(REPORT_FILE),
@@ -312,7 +364,8 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
     Ok(report)
 }
 
-/// Writes the network to the run's `expression.safetensors`.
+/// Writes the network to the run's `expression.safetensors`; refuses (and
+/// writes nothing) when a weight is not finite.
 fn save(mlp: &ExpressionMlp, run: &Path) -> Result<()> {
     let mut tensors = BTreeMap::new();
     for (i, l) in mlp.layers.iter().enumerate() {
@@ -334,6 +387,14 @@ fn save(mlp: &ExpressionMlp, run: &Path) -> Result<()> {
             .try_to_vec::<f32>()
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         tensors.insert(format!("layers.{i}.bias"), TensorEntry { shape, data });
+    }
+    for (name, t) in &tensors {
+        if let Some(k) = t.data.iter().position(|v| !v.is_finite()) {
+            bail!(
+                "the expression MLP's {name}[{k}] is {} (not finite): nothing written",
+                t.data[k]
+            );
+        }
     }
     let meta = BTreeMap::from([("inputs".to_string(), NAMES.join(","))]);
     write_tensor_file(&run.join(WEIGHTS_FILE), &tensors, &meta)?;
