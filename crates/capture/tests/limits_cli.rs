@@ -219,6 +219,24 @@ fn plans_past_the_frame_limit_are_refused_quickly() {
 }
 
 #[test]
+fn synth_past_the_frame_limit_is_refused_quickly() {
+    let dir = temp_dir("synth");
+    let out = dir.join("data");
+    let o = capture(&[
+        "synth",
+        "--preset",
+        "tiny",
+        "--frames",
+        "100000000",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    refused(&o, &["--frames 100000000", "100000"]);
+    assert!(!out.exists());
+}
+
+#[test]
 fn render_scene_takes_the_documented_background_form() {
     let dir = temp_dir("background");
     let rig = write_rig(&dir, 1);

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use travatar_core::envmap::{self, CellMode, CellTable, EnvMap};
 use travatar_core::pattern::{self, Neighbours, PlanParams, Planner};
 use travatar_core::raymarch::try_voxels_len;
-use travatar_core::scene::{Scene, demo_head};
+use travatar_core::scene::{Scene, demo_camera, demo_head};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("travatar-limits-{}", std::process::id()));
@@ -210,4 +210,16 @@ fn voxel_counts_that_overflow_are_errors() {
             .to_string();
         assert!(e.contains("big.scene") && e.contains("overflows"), "{e}");
     }
+}
+
+#[test]
+fn cameras_past_the_pixel_limit_are_refused_before_allocating() {
+    let scene = demo_head(2, 2, 0).unwrap();
+    let e = scene
+        .render(&demo_camera(100_000, 100_000))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("100000x100000") && e.contains("limit"), "{e}");
+    assert!(scene.render(&demo_camera(8, 6)).is_ok());
 }

@@ -21,7 +21,7 @@ pub struct SynthArgs {
     /// Seed of the subject's skin detail, the performance and the light order.
     #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,
-    /// Number of training frames instead of the preset's.
+    /// Number of training frames instead of the preset's (at most 100000).
     #[arg(long, value_name = "N")]
     pub frames: Option<usize>,
     /// Folder with studio.exr, sunset.exr and forest.exr for the test frames.
@@ -55,6 +55,11 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     let mut config = SynthConfig::new(args.preset, args.seed, &env_dir);
     if let Some(n) = args.frames {
         anyhow::ensure!(n > 0, "--frames must be at least 1");
+        anyhow::ensure!(
+            n <= travatar_core::pattern::MAX_FRAMES,
+            "--frames {n}: more than the maximum of {} frames per capture",
+            travatar_core::pattern::MAX_FRAMES
+        );
         config.frames = n;
     }
     match args.train_light.as_str() {

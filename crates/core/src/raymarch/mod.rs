@@ -96,6 +96,24 @@ impl Default for MarchOptions {
     }
 }
 
+/// Most pixels a camera may have for [`render`] and [`backward`]
+/// (16384 x 8192): the ray, colour and alpha buffers are sized by the
+/// camera, whose size comes from a rig file.
+pub const MAX_CAMERA_PIXELS: u64 = 1 << 27;
+
+/// Checks a camera's pixel count against [`MAX_CAMERA_PIXELS`] before any
+/// per-pixel buffer is allocated.
+fn check_camera(camera: &Camera) -> Result<()> {
+    let n = camera.width as u64 * camera.height as u64;
+    if n > MAX_CAMERA_PIXELS {
+        return Err(Error::invalid(format!(
+            "camera {:?}: {}x{} = {n} pixels, more than the marcher's limit of {MAX_CAMERA_PIXELS} (16384x8192)",
+            camera.name, camera.width, camera.height
+        )));
+    }
+    Ok(())
+}
+
 /// One frame's primitives and voxels (layout in [`sample`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Volume<'a> {
@@ -401,7 +419,8 @@ pub fn composite_backward(
     Ok((grad_image.to_vec(), ga))
 }
 
-/// Renders a camera's image of the volume over `background`.
+/// Renders a camera's image of the volume over `background`. Cameras of
+/// more than [`MAX_CAMERA_PIXELS`] pixels are refused before allocating.
 pub fn render(
     camera: &Camera,
     pose: &HeadPose,
@@ -409,6 +428,7 @@ pub fn render(
     background: &Background,
     opts: &MarchOptions,
 ) -> Result<Rendered> {
+    check_camera(camera)?;
     let (w, h) = (camera.width as usize, camera.height as usize);
     if let Background::Image(img) = background
         && img.len() != 3 * w * h
@@ -491,6 +511,7 @@ pub fn backward(
     grad_rgb: &[f32],
     grad_alpha: &[f32],
 ) -> Result<Gradients> {
+    check_camera(camera)?;
     backward_rays(
         &camera_rays(camera),
         pose,
