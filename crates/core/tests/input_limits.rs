@@ -223,3 +223,22 @@ fn cameras_past_the_pixel_limit_are_refused_before_allocating() {
     assert!(e.contains("100000x100000") && e.contains("limit"), "{e}");
     assert!(scene.render(&demo_camera(8, 6)).is_ok());
 }
+
+#[test]
+fn env_banks_of_bright_maps_stay_finite_and_yaws_are_bounded() {
+    let dir = tmp("bank");
+    std::fs::create_dir_all(&dir).unwrap();
+    let img = travatar_core::imageio::LinearImage::filled(32, 16, 3, 3e38).unwrap();
+    travatar_core::imageio::write_exr(&dir.join("bright.exr"), &img, true).unwrap();
+    let dirs = ring(20);
+    let bank = envmap::EnvLightBank::load_dir(&dir, &dirs, 2).unwrap();
+    let light = &bank.entry(0).light;
+    assert!(light.iter().all(|v| v.is_finite() && *v > 0.0), "{light:?}");
+    let sum: f32 = light.iter().sum();
+    assert!((sum - 1.0).abs() < 1e-4, "{sum}");
+    let e = envmap::EnvLightBank::load_dir(&dir, &dirs, 1_000_000)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains(&envmap::bank::MAX_YAWS.to_string()), "{e}");
+}

@@ -34,6 +34,9 @@ pub struct BankLight {
     pub light: Vec<f32>,
 }
 
+/// Most rotations per map an [`EnvLightBank`] takes (one a degree).
+pub const MAX_YAWS: usize = 360;
+
 /// Grey light vectors of every map in a folder at `yaws` evenly spaced
 /// rotations; see the module docs.
 #[derive(Clone, Debug)]
@@ -45,10 +48,15 @@ impl EnvLightBank {
     /// The bank of the `.exr` / `.hdr` maps in `dir` (sorted by name), each
     /// at `yaws` rotations `k 360 / yaws` degrees, for lights at the unit
     /// `directions` (rig order). Refuses an empty folder, an unreadable
-    /// map and a map that lights nothing.
+    /// map and a map that lights nothing; `yaws` is 1 to [`MAX_YAWS`].
     pub fn load_dir(dir: &Path, directions: &[DVec3], yaws: usize) -> Result<EnvLightBank> {
         if yaws == 0 {
             return Err(Error::invalid("an environment bank needs at least 1 yaw"));
+        }
+        if yaws > MAX_YAWS {
+            return Err(Error::invalid(format!(
+                "{yaws} yaws per map: more than the maximum of {MAX_YAWS} (one a degree)"
+            )));
         }
         let maps = map_files(dir)?;
         let mut cache = TableCache::new();
@@ -64,12 +72,15 @@ impl EnvLightBank {
                 let yaw = 360.0 * k as f64 / yaws as f64;
                 let table = cache.get(directions, map.width, map.height, CellMode::Sphere, yaw)?;
                 let lv = table.convert(&map, 0.0)?;
-                let grey: Vec<f32> = (0..lv.len())
+                // In f64: the luminances of bright maps may sum past f32::MAX.
+                let grey: Vec<f64> = (0..lv.len())
                     .map(|i| {
-                        LUMINANCE[0] * lv.r[i] + LUMINANCE[1] * lv.g[i] + LUMINANCE[2] * lv.b[i]
+                        LUMINANCE[0] as f64 * lv.r[i] as f64
+                            + LUMINANCE[1] as f64 * lv.g[i] as f64
+                            + LUMINANCE[2] as f64 * lv.b[i] as f64
                     })
                     .collect();
-                let sum: f32 = grey.iter().sum();
+                let sum: f64 = grey.iter().sum();
                 if !(sum > 0.0 && sum.is_finite()) {
                     return Err(Error::format(
                         path,
@@ -79,7 +90,7 @@ impl EnvLightBank {
                 entries.push(BankLight {
                     map: stem.clone(),
                     yaw_deg: yaw,
-                    light: grey.into_iter().map(|v| v / sum).collect(),
+                    light: grey.into_iter().map(|v| (v / sum) as f32).collect(),
                 });
             }
         }
