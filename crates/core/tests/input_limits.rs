@@ -242,3 +242,14 @@ fn env_banks_of_bright_maps_stay_finite_and_yaws_are_bounded() {
         .to_string();
     assert!(e.contains(&envmap::bank::MAX_YAWS.to_string()), "{e}");
 }
+
+#[test]
+fn sh_conversion_refuses_intensities_past_f32() {
+    let dirs = ring(10);
+    let e = envmap::sh::sh_to_light_vector(&[1e300; 9], &dirs, &[0.1; 10])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("overflows"), "{e}");
+    let ok = envmap::sh::sh_to_light_vector(&[1.0; 9], &dirs, &[0.1; 10]).unwrap();
+    assert!(ok.iter().all(|v| v.is_finite()));
+}

@@ -64,7 +64,8 @@ pub fn radiance(coeffs: &[f64; 9], d: DVec3) -> f64 {
 /// vectors with those moments, the one nearest the sampled radiance is taken.
 /// Its solution is `l = max(0, l0 + A^T mu)` for the 9 multipliers `mu` that
 /// solve `eps mu + A max(0, l0 + A^T mu) = c`; that monotone 9-dimensional
-/// equation is solved by a damped semismooth Newton method.
+/// equation is solved by a damped semismooth Newton method. An intensity
+/// that does not fit a finite `f32` is an error.
 pub fn sh_to_light_vector(
     coeffs: &[f64; 9],
     directions: &[DVec3],
@@ -154,7 +155,14 @@ pub fn sh_to_light_vector(
             t *= 0.5;
         }
     }
-    Ok(l.iter().map(|v| *v as f32).collect())
+    let out: Vec<f32> = l.iter().map(|v| *v as f32).collect();
+    if let Some(k) = out.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(format!(
+            "SH conversion: light {k}'s intensity {:e} overflows a 32-bit float; the coefficients are too large",
+            l[k]
+        )));
+    }
+    Ok(out)
 }
 
 /// Solves `m x = b` for a symmetric positive definite 9x9 `m` (Cholesky).
