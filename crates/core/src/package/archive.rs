@@ -108,20 +108,55 @@ impl Package {
     }
 
     /// Reads and validates the package at `path` (a folder, or else a zip
-    /// file). Errors name the package, the file in it and the field or
-    /// tensor that is wrong.
+    /// file) within [`ReadLimits::DEFAULT`]. Errors name the package, the
+    /// file in it and the field or tensor that is wrong.
     pub fn read(path: &Path) -> Result<Package> {
+        Package::read_limited(path, &ReadLimits::DEFAULT)
+    }
+
+    /// [`Package::read`] within `limits`.
+    pub fn read_limited(path: &Path, limits: &ReadLimits) -> Result<Package> {
         if path.is_dir() {
-            Package::from_source(path, Source::Folder(path.to_path_buf()))
-        } else {
-            Package::from_zip_bytes(path, io::read(path)?)
+            return Package::from_source(path, Source::Folder(path.to_path_buf()), limits);
         }
+        let len = std::fs::metadata(path)
+            .map_err(|e| Error::io(path, e))?
+            .len();
+        if len > limits.total_bytes {
+            return Err(Error::format(
+                path,
+                format!(
+                    "the file has {len} bytes, over the limit of {} bytes for a whole package",
+                    limits.total_bytes
+                ),
+            ));
+        }
+        Package::from_zip_bytes_limited(path, io::read(path)?, limits)
     }
 
     /// Reads and validates a zipped package held in memory (an engine's
-    /// asset bytes); `name` (a path or asset path) names it in errors, which
-    /// are those of [`Package::read`].
+    /// asset bytes) within [`ReadLimits::DEFAULT`]; `name` (a path or asset
+    /// path) names it in errors, which are those of [`Package::read`].
     pub fn from_zip_bytes(name: &Path, bytes: Vec<u8>) -> Result<Package> {
+        Package::from_zip_bytes_limited(name, bytes, &ReadLimits::DEFAULT)
+    }
+
+    /// [`Package::from_zip_bytes`] within `limits`.
+    pub fn from_zip_bytes_limited(
+        name: &Path,
+        bytes: Vec<u8>,
+        limits: &ReadLimits,
+    ) -> Result<Package> {
+        if bytes.len() as u64 > limits.total_bytes {
+            return Err(Error::format(
+                name,
+                format!(
+                    "the archive has {} bytes, over the limit of {} bytes for a whole package",
+                    bytes.len(),
+                    limits.total_bytes
+                ),
+            ));
+        }
         let zip = zip::ZipArchive::new(Cursor::new(bytes)).map_err(|e| {
             Error::format(
                 name,
@@ -131,11 +166,27 @@ impl Package {
                 ),
             )
         })?;
-        Package::from_source(name, Source::Zip(Box::new(zip)))
+        if zip.len() > limits.members {
+            return Err(Error::format(
+                name,
+                format!(
+                    "the zip archive has {} entries, over the limit of {} (a package holds \
+                     3 or 4 files)",
+                    zip.len(),
+                    limits.members
+                ),
+            ));
+        }
+        Package::from_source(name, Source::Zip(Box::new(zip)), limits)
     }
 
-    fn from_source(path: &Path, mut source: Source) -> Result<Package> {
+    fn from_source(path: &Path, source: Source, limits: &ReadLimits) -> Result<Package> {
         let fail = |m: String| Error::format(path, m);
+        let mut source = Limited {
+            source,
+            limits: *limits,
+            total: 0,
+        };
         let manifest_bytes = source.get(MANIFEST_FILE).map_err(fail)?;
         let manifest = parse_manifest(&manifest_bytes).map_err(fail)?;
         manifest
@@ -209,35 +260,119 @@ pub fn parse_manifest(bytes: &[u8]) -> std::result::Result<Manifest, String> {
     serde_json::from_slice(bytes).map_err(|e| format!("{MANIFEST_FILE}: {e}"))
 }
 
+/// How much of a package a reader takes into memory. The declared
+/// (uncompressed) size of each file is checked before it is read, and the
+/// read itself stops one byte past the declared size, since a zip entry's
+/// declared size can lie: a "zip bomb" is refused naming the file and the
+/// limit, before it inflates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReadLimits {
+    /// Most bytes one file of the package may hold, uncompressed.
+    pub member_bytes: u64,
+    /// Most bytes the files read may hold together, uncompressed; also the
+    /// most bytes the zip archive itself may have.
+    pub total_bytes: u64,
+    /// Most entries the zip archive may have.
+    pub members: usize,
+}
+
+impl ReadLimits {
+    /// 1 GiB per file (an ONNX file cannot pass 2 GiB without external
+    /// data, which a package does not use; the largest exported decoders
+    /// are far smaller), 2 GiB in all, 64 zip entries.
+    pub const DEFAULT: ReadLimits = ReadLimits {
+        member_bytes: 1 << 30,
+        total_bytes: 2 << 30,
+        members: 64,
+    };
+}
+
+impl Default for ReadLimits {
+    fn default() -> Self {
+        ReadLimits::DEFAULT
+    }
+}
+
 enum Source {
     Folder(PathBuf),
     Zip(Box<zip::ZipArchive<Cursor<Vec<u8>>>>),
 }
 
-impl Source {
+/// A [`Source`] read within [`ReadLimits`].
+struct Limited {
+    source: Source,
+    limits: ReadLimits,
+    /// Bytes read so far.
+    total: u64,
+}
+
+/// Refuses a file of `declared` bytes that would pass a limit, `total`
+/// bytes having been read before.
+fn admit(l: &ReadLimits, total: u64, name: &str, declared: u64) -> std::result::Result<(), String> {
+    if declared > l.member_bytes {
+        return Err(format!(
+            "{name}: declares {declared} bytes uncompressed, over the limit of {} bytes \
+                 per file",
+            l.member_bytes
+        ));
+    }
+    if total.saturating_add(declared) > l.total_bytes {
+        return Err(format!(
+            "{name}: declares {declared} bytes uncompressed, which with the {} bytes read \
+                 before passes the limit of {} bytes for a whole package",
+            total, l.total_bytes
+        ));
+    }
+    Ok(())
+}
+
+impl Limited {
     fn get(&mut self, name: &str) -> std::result::Result<Vec<u8>, String> {
-        match self {
+        let (declared, out) = match &mut self.source {
             Source::Folder(dir) => {
                 let p = dir.join(name);
                 if !p.is_file() {
                     return Err(format!("{name} is missing from the package folder"));
                 }
-                std::fs::read(&p).map_err(|e| format!("{name}: {e}"))
+                let file = std::fs::File::open(&p).map_err(|e| format!("{name}: {e}"))?;
+                let declared = file.metadata().map_err(|e| format!("{name}: {e}"))?.len();
+                admit(&self.limits, self.total, name, declared)?;
+                (
+                    declared,
+                    read_bounded(file, declared).map_err(|e| format!("{name}: {e}"))?,
+                )
             }
             Source::Zip(zip) => {
-                let mut f = zip.by_name(name).map_err(|e| match e {
+                let f = zip.by_name(name).map_err(|e| match e {
                     zip::result::ZipError::FileNotFound => {
                         format!("{name} is missing from the package")
                     }
                     e => format!("{name}: {e}"),
                 })?;
-                let mut out = Vec::with_capacity(f.size() as usize);
-                f.read_to_end(&mut out)
+                let declared = f.size();
+                admit(&self.limits, self.total, name, declared)?;
+                let out = read_bounded(f, declared)
                     .map_err(|e| format!("{name}: corrupt entry in the zip archive ({e})"))?;
-                Ok(out)
+                (declared, out)
             }
+        };
+        if out.len() as u64 > declared {
+            return Err(format!(
+                "{name}: holds more than the {declared} bytes it declares (a corrupt or \
+                 malicious zip); not read further"
+            ));
         }
+        self.total += out.len() as u64;
+        Ok(out)
     }
+}
+
+/// At most `declared + 1` bytes of `r`: one more than declared tells a
+/// lying size without inflating the rest.
+fn read_bounded(r: impl Read, declared: u64) -> std::io::Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(usize::try_from(declared).unwrap_or(0));
+    r.take(declared.saturating_add(1)).read_to_end(&mut out)?;
+    Ok(out)
 }
 
 fn zip_bytes(files: &[(&str, &[u8], bool)]) -> std::io::Result<Vec<u8>> {

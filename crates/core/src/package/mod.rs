@@ -30,7 +30,7 @@ pub mod interface;
 pub mod manifest;
 mod validate;
 
-pub use archive::{Package, glb_bytes, parse_manifest};
+pub use archive::{Package, ReadLimits, glb_bytes, parse_manifest};
 pub use manifest::{
     BATCH, DimSpec, ExpressionCode, ExpressionFile, FORMAT_NAME, FORMAT_VERSION, LENGTH_UNIT,
     LightScale, Lights, Manifest, OnnxFile, Provenance, TemplateFile, TensorSpec, Units, utc_now,
