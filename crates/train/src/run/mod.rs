@@ -1,7 +1,8 @@
 //! The run folder: what `travatar-train fit` writes and `eval`, `export` and
 //! `expression` read. [`RunInfo`] is `run.json`; [`TwoStage`] its `nl-ts`
 //! record ([`two_stage`]); [`open_fitted`] and [`load_checkpoint`] load a
-//! run's checkpoint ([`fitted`]).
+//! run's checkpoint ([`fitted`]); [`lock`] keeps a second fit off a run
+//! folder in use.
 //!
 //! ```text
 //! RUN/
@@ -13,9 +14,11 @@
 //!   losses.png       line plots of losses.csv (log scale)
 //!   timing.csv       iteration, seconds per iteration, rays per second
 //!   preview/iter_NNNNNNN.png   ground truth | render | error, a few views
+//!   .lock            while a fit runs: its process id (lock::RunLock)
 //! ```
 
 pub mod fitted;
+pub mod lock;
 pub mod two_stage;
 
 use std::path::{Path, PathBuf};
@@ -26,6 +29,7 @@ use travatar_core::config::AvatarConfig;
 use crate::checkpoint::DatasetFingerprint;
 
 pub use fitted::{FittedRun, load_checkpoint, open_fitted};
+pub use lock::RunLock;
 pub use two_stage::TwoStage;
 
 /// File names inside a run folder.
@@ -44,6 +48,8 @@ pub mod files {
     pub const TIMING: &str = "timing.csv";
     /// Preview folder.
     pub const PREVIEW: &str = "preview";
+    /// The lock of a fit in progress ([`super::lock`]).
+    pub const LOCK: &str = ".lock";
 }
 
 /// The run file a temporary file of an atomic write
@@ -152,6 +158,11 @@ pub struct RunInfo {
     /// The second stage's teacher and environments (`nl-ts` runs only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub two_stage: Option<TwoStage>,
+    /// The run folder's lock while a fit has the run open (taken by
+    /// `new_run` / `resume_run`; not part of run.json): it lives as long as
+    /// this description, which the fit keeps to its end.
+    #[serde(skip)]
+    pub(crate) lock: lock::LockHold,
 }
 
 /// Current version of run.json.

@@ -2,6 +2,8 @@
 //! from the preset and overrides, `nl-ts` teacher checked), loaded for an
 //! exact resume, and saved as a checkpoint.
 
+use std::sync::Arc;
+
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
@@ -16,7 +18,10 @@ use super::{CREATED_BY, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
-use crate::run::{RUN_VERSION, RunInfo, TwoStage, files, load_checkpoint, remove_stale_temp_files};
+use crate::run::lock::LockHold;
+use crate::run::{
+    RUN_VERSION, RunInfo, RunLock, TwoStage, files, load_checkpoint, remove_stale_temp_files,
+};
 
 fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarConfig> {
     let preset = AvatarConfig::preset(&opts.preset)?;
@@ -125,7 +130,9 @@ pub fn make_checkpoint(
     })
 }
 
-/// Sets up a new run in `opts.out` (refusing one that holds a run).
+/// Sets up a new run in `opts.out` (refusing one that holds a run), holding
+/// the folder's lock ([`crate::run::lock`]) in the returned state's
+/// `info` until the state is dropped.
 pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
     let out = &opts.out;
     if out.join(files::CHECKPOINT).exists() || out.join(files::RUN).exists() {
@@ -138,7 +145,10 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         remove_stale_temp_files(out)?;
         let mut entries =
             std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
-        if let Some(first) = entries.next() {
+        // A lock (of a fit in progress or a stale one) is dealt with below.
+        if let Some(first) =
+            entries.find(|e| !e.as_ref().is_ok_and(|e| e.file_name() == files::LOCK))
+        {
             let first = first.with_context(|| format!("reading {}", out.display()))?;
             bail!(
                 "refusing to start a run in {}: the folder is not empty (it has {:?}) and is not a run (it has no {}), so its files could be overwritten; pass an empty or new folder as --out, or --resume for a run",
@@ -149,6 +159,14 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let lock = RunLock::acquire(out)?;
+    // Under the lock: a fit that ended since the check above may have left a run.
+    if out.join(files::RUN).exists() {
+        bail!(
+            "{} already holds a run; pass --resume to continue it, or choose another --out",
+            out.display()
+        );
+    }
     let preset = AvatarConfig::preset(&opts.preset)?;
     let (mesh, source) = init::template_mesh(ds, preset.n_mesh)?;
     let mut config = avatar_for(opts, ds, mesh.n_vertices())?;
@@ -181,6 +199,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         template: placed.fit.clone(),
         created_by: CREATED_BY.into(),
         two_stage: None,
+        lock: LockHold(Some(Arc::new(lock))),
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
@@ -271,10 +290,13 @@ fn restart_run(
 }
 
 /// Loads the run in `opts.out` for a resume, refusing a dataset that differs;
-/// a run without a checkpoint yet starts again from iteration 0.
+/// a run without a checkpoint yet starts again from iteration 0. Refuses a
+/// run another fit holds the lock of ([`crate::run::lock`]); the returned
+/// state's `info` holds it until dropped.
 pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
     let out = &opts.out;
-    let info = RunInfo::load(out)?;
+    let mut info = RunInfo::load(out)?;
+    info.lock = LockHold(Some(Arc::new(RunLock::acquire(out)?)));
     let fp = data::fingerprint(ds)?;
     data::check_matches(
         &info.config,
