@@ -2,11 +2,16 @@
 //! `.travatar` files by [`AvatarPackageLoader`] ([`AvatarAssetPlugin`]).
 //!
 //! The loader reads the zip from the asset bytes with
-//! [`Package::from_zip_bytes`], so every check of the core's reader applies
-//! (format and version, light count and directions, tensor shapes against
-//! the config, template counts, layout, expression bank). When ONNX Runtime
-//! is available it also opens the decoders ([`Decoder::new`]) and the
-//! expression model ([`ExpressionModel::new`]) and refuses a model whose
+//! [`Package::from_zip_bytes_limited`] (within the loader's
+//! [`ReadLimits`]: a zip bomb is refused before it inflates), so every
+//! check of the core's reader applies (format and version, light count and
+//! directions, tensor shapes against the config, template counts, layout,
+//! expression bank). It then decodes each ONNX file's protobuf, without ONNX
+//! Runtime, and refuses one that is not an ONNX model, whose graph inputs
+//! or outputs are not the manifest's, or whose weights (initializers and
+//! float constants) hold a NaN or an infinity, naming the tensor. When ONNX
+//! Runtime is available it also opens the decoders ([`Decoder::new`]) and
+//! the expression model ([`ExpressionModel::new`]) and refuses a model whose
 //! tensors are not the manifest's. A refused package is an asset
 //! load failure whose message names the file, the field or tensor, and what
 //! was expected and found; the app keeps running.
@@ -16,11 +21,16 @@ use crate::runtime::{Decoder, ExpressionModel, RuntimeError};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
 use bevy::prelude::*;
+use bevy::tasks::futures_lite::AsyncReadExt;
 use std::path::Path;
 use std::sync::Arc;
 use travatar_core::mesh::Mesh;
-use travatar_core::package::{EXTENSION, Manifest, Package};
+use travatar_core::package::interface::check_tensors;
+use travatar_core::package::{
+    DimSpec, EXTENSION, Manifest, OnnxFile, Package, ReadLimits, TensorSpec,
+};
 use travatar_core::primitives::PrimitiveLayout;
+use travatar_onnx::proto::{DATA_TYPE_FLOAT, TensorProto, ValueInfoProto};
 
 /// A loaded avatar package.
 #[derive(Asset, TypePath, Debug)]
@@ -46,7 +56,9 @@ pub struct AvatarPackage {
 impl AvatarPackage {
     /// A package asset from a validated package read from `path`; `threads`
     /// intra-op threads for its sessions. Fails when the template does not
-    /// parse or the decoders do not match the manifest; ONNX Runtime being
+    /// parse, an ONNX file is not a model with the manifest's tensors and
+    /// finite weights ([`AvatarPackageError::Model`]), or ONNX Runtime
+    /// refuses the decoders; ONNX Runtime being
     /// unavailable is not a failure (it is kept in
     /// [`AvatarPackage::decoder`]).
     pub fn from_package(
@@ -57,6 +69,21 @@ impl AvatarPackage {
         let template = package
             .template_mesh()
             .map_err(|source| AvatarPackageError::Package { source })?;
+        let m = &package.manifest;
+        let files = [
+            Some((&m.decoders, package.decoders.as_slice())),
+            m.expression
+                .as_ref()
+                .zip(package.expression.as_deref())
+                .map(|(e, b)| (&e.onnx, b)),
+        ];
+        for (file, bytes) in files.into_iter().flatten() {
+            check_model(bytes, file).map_err(|problem| AvatarPackageError::Model {
+                path: path.to_string(),
+                file: file.file.clone(),
+                problem,
+            })?;
+        }
         let refused = |error| AvatarPackageError::Runtime {
             path: path.to_string(),
             error,
@@ -129,6 +156,19 @@ pub enum AvatarPackageError {
         /// The core's error.
         source: travatar_core::Error,
     },
+    /// An ONNX file of the package is refused before ONNX Runtime sees it:
+    /// it does not decode as an ONNX model, its graph's inputs or outputs
+    /// are not the manifest's, or a weight is NaN or infinite (the problem
+    /// names the tensor).
+    #[error("{path}: {file}: {problem}")]
+    Model {
+        /// The asset path.
+        path: String,
+        /// The file in the package (`decoders.onnx`, `expression.onnx`).
+        file: String,
+        /// What is wrong, naming the tensor.
+        problem: String,
+    },
     /// ONNX Runtime refuses one of the package's models (it does not load,
     /// or its tensors are not the manifest's).
     #[error("{path}: a model of the package is refused")]
@@ -139,6 +179,128 @@ pub enum AvatarPackageError {
         #[source]
         error: RuntimeError,
     },
+}
+
+/// Most non-finite weights named in one message.
+const NAMED_TENSORS: usize = 5;
+
+/// Checks the ONNX file `file` of a package (`bytes`) without ONNX Runtime:
+/// that it decodes as a model with a graph, that the graph's inputs (less
+/// its initializers) and outputs are the tensors the manifest declares
+/// (names and shapes), and that every float initializer and float
+/// `Constant` holds only finite values. The error names the tensors.
+fn check_model(bytes: &[u8], file: &OnnxFile) -> Result<(), String> {
+    // The error says "not an ONNX model" and what does not decode.
+    let model = travatar_onnx::decode(bytes).map_err(|e| e.to_string())?;
+    let graph = match model.graph {
+        Some(g) if !g.node.is_empty() => g,
+        _ => return Err("not an ONNX model: it has no graph or an empty one".into()),
+    };
+    let weights =
+        graph
+            .initializer
+            .iter()
+            .map(|t| (t, "initializer"))
+            .chain(graph.node.iter().flat_map(|n| {
+                n.attribute
+                    .iter()
+                    .filter_map(|a| a.t.as_ref())
+                    .map(|t| (t, "constant"))
+            }));
+    let mut bad = Vec::new();
+    let mut n_bad = 0;
+    for (t, kind) in weights {
+        if let Some((i, v)) = first_non_finite(t) {
+            n_bad += 1;
+            if bad.len() < NAMED_TENSORS {
+                bad.push(format!(
+                    "{kind} `{}` holds {v} at index {i}",
+                    t.name.as_deref().unwrap_or("")
+                ));
+            }
+        }
+    }
+    if n_bad > 0 {
+        let more = n_bad - bad.len();
+        return Err(format!(
+            "non-finite weights: {}{}",
+            bad.join(", "),
+            if more > 0 {
+                format!(" and {more} more tensors")
+            } else {
+                String::new()
+            }
+        ));
+    }
+    let init: std::collections::HashSet<&str> = graph
+        .initializer
+        .iter()
+        .filter_map(|t| t.name.as_deref())
+        .collect();
+    let inputs: Vec<TensorSpec> = graph
+        .input
+        .iter()
+        .filter(|v| !init.contains(v.name.as_deref().unwrap_or("")))
+        .map(spec)
+        .collect();
+    let outputs: Vec<TensorSpec> = graph.output.iter().map(spec).collect();
+    let mut problems = Vec::new();
+    for (kind, declared, actual) in [
+        ("input", &file.inputs, &inputs),
+        ("output", &file.outputs, &outputs),
+    ] {
+        if let Err(e) = check_tensors("the graph", kind, declared, actual) {
+            problems.push(e);
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(problems.join("; "))
+    }
+}
+
+/// A graph input or output as the manifest writes it (an unknown or
+/// symbolic size is symbolic).
+fn spec(v: &ValueInfoProto) -> TensorSpec {
+    let dims = v
+        .r#type
+        .as_ref()
+        .and_then(|t| t.tensor_type.as_ref())
+        .and_then(|t| t.shape.as_ref())
+        .map(|s| s.dim.as_slice())
+        .unwrap_or_default();
+    TensorSpec {
+        name: v.name.clone().unwrap_or_default(),
+        shape: dims
+            .iter()
+            .map(|d| match (d.dim_value, &d.dim_param) {
+                (Some(n), _) if n >= 0 => DimSpec::Fixed(n as usize),
+                (_, Some(p)) => DimSpec::Sym(p.clone()),
+                _ => DimSpec::Sym("?".into()),
+            })
+            .collect(),
+    }
+}
+
+/// The first NaN or infinity of a float tensor, and its index.
+fn first_non_finite(t: &TensorProto) -> Option<(usize, f32)> {
+    if t.data_type != Some(DATA_TYPE_FLOAT) {
+        return None;
+    }
+    match &t.raw_data {
+        Some(raw) => raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .enumerate()
+            .find(|(_, v)| !v.is_finite()),
+        None => t
+            .float_data
+            .iter()
+            .copied()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite()),
+    }
 }
 
 /// The loader's error: an [`AvatarPackageError`] with its whole chain in
@@ -160,11 +322,17 @@ impl std::error::Error for AvatarPackageLoadError {}
 pub struct AvatarPackageLoader {
     /// Intra-op threads of each model's ONNX Runtime session.
     pub threads: usize,
+    /// How much a package may inflate to ([`ReadLimits::DEFAULT`]: 1 GiB
+    /// per file, 2 GiB in all, 64 zip entries).
+    pub limits: ReadLimits,
 }
 
 impl Default for AvatarPackageLoader {
     fn default() -> Self {
-        AvatarPackageLoader { threads: 2 }
+        AvatarPackageLoader {
+            threads: 2,
+            limits: ReadLimits::DEFAULT,
+        }
     }
 }
 
@@ -182,14 +350,16 @@ impl AssetLoader for AvatarPackageLoader {
         let path = load_context.path().to_string();
         let mut bytes = Vec::new();
         let load = async {
+            // One byte past the limit is enough to refuse a file too big.
             reader
+                .take(self.limits.total_bytes.saturating_add(1))
                 .read_to_end(&mut bytes)
                 .await
                 .map_err(|error| AvatarPackageError::Read {
                     path: path.clone(),
                     error,
                 })?;
-            let package = Package::from_zip_bytes(Path::new(&path), bytes)
+            let package = Package::from_zip_bytes_limited(Path::new(&path), bytes, &self.limits)
                 .map_err(|source| AvatarPackageError::Package { source })?;
             AvatarPackage::from_package(package, &path, self.threads)
         };
@@ -236,5 +406,28 @@ mod tests {
         };
         let chain = report(&refused);
         assert_eq!(chain.matches("no version").count(), 1, "{chain}");
+    }
+
+    #[test]
+    fn non_finite_values_are_found_in_raw_and_float_data() {
+        let mut t = TensorProto {
+            data_type: Some(DATA_TYPE_FLOAT),
+            float_data: vec![1.0, 2.0, f32::INFINITY],
+            ..Default::default()
+        };
+        assert_eq!(first_non_finite(&t), Some((2, f32::INFINITY)));
+        t.float_data = vec![1.0, 2.0];
+        assert_eq!(first_non_finite(&t), None);
+        t.raw_data = Some(
+            [0.5f32, f32::NAN]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        );
+        let (i, v) = first_non_finite(&t).unwrap();
+        assert!(i == 1 && v.is_nan());
+        // Not a float tensor: not looked at.
+        t.data_type = Some(travatar_onnx::proto::DATA_TYPE_INT64);
+        assert_eq!(first_non_finite(&t), None);
     }
 }

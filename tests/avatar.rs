@@ -165,20 +165,17 @@ fn loader_refuses_broken_and_mismatched_packages() {
         e.contains("count.travatar") && e.contains("lights.count") && e.contains("300"),
         "{e}"
     );
-    // The manifest agrees with itself; the decoders do not agree with it.
-    if have_runtime("loader_refuses_broken_and_mismatched_packages (decoder check)") {
-        let e = failure(&states[4]);
-        assert!(
-            e.contains("decoder.travatar")
-                && e.contains("decoders.onnx")
-                && e.contains("`light`")
-                && e.contains("356")
-                && e.contains("355"),
-            "{e}"
-        );
-    } else {
-        assert!(matches!(states[4], LoadState::Loaded));
-    }
+    // The manifest agrees with itself; the decoders do not agree with it
+    // (the loader reads the graph's tensors without ONNX Runtime too).
+    let e = failure(&states[4]);
+    assert!(
+        e.contains("decoder.travatar")
+            && e.contains("decoders.onnx")
+            && e.contains("`light`")
+            && e.contains("356")
+            && e.contains("355"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
