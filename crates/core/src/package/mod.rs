@@ -16,7 +16,9 @@
 //! files stored (float weights hardly compress).
 //!
 //! [`Package::read`] refuses, with a message naming the package, the file
-//! and the field or tensor: a zip that cannot be read, a missing file, a
+//! and the field or tensor: a zip that cannot be read, a package past its
+//! [`ReadLimits`] (a file or the whole inflating past a size limit, or past
+//! the size it declares; too many zip entries), a missing file, a
 //! manifest that is not JSON, of another format or version, with unknown or
 //! missing fields, or inconsistent with its `AvatarConfig` (light count and
 //! directions, tensor names and shapes, template vertex count, layout size,
