@@ -17,7 +17,6 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Result, bail};
@@ -155,18 +154,6 @@ impl Drop for RunLock {
         if ours {
             let _ = std::fs::remove_file(&self.path);
         }
-    }
-}
-
-/// The run lock a [`super::RunInfo`] of an open run carries, so that the
-/// lock lives as long as the run's description does in the fit (it is not
-/// part of `run.json`, and every two holds compare equal).
-#[derive(Clone, Debug, Default)]
-pub struct LockHold(pub Option<Arc<RunLock>>);
-
-impl PartialEq for LockHold {
-    fn eq(&self, _: &LockHold) -> bool {
-        true
     }
 }
 

@@ -158,11 +158,6 @@ pub struct RunInfo {
     /// The second stage's teacher and environments (`nl-ts` runs only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub two_stage: Option<TwoStage>,
-    /// The run folder's lock while a fit has the run open (taken by
-    /// `new_run` / `resume_run`; not part of run.json): it lives as long as
-    /// this description, which the fit keeps to its end.
-    #[serde(skip)]
-    pub(crate) lock: lock::LockHold,
 }
 
 /// Current version of run.json.

@@ -157,6 +157,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         mut optim,
         iteration,
         teacher,
+        lock: _lock,
     } = state;
     let mut objective = Objective::new(&info, &ds, &template, opts, &device)?.with_teacher(teacher);
     // A resumed run without a checkpoint yet starts from iteration 0.

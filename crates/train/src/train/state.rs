@@ -2,8 +2,6 @@
 //! from the preset and overrides, `nl-ts` teacher checked), loaded for an
 //! exact resume, and saved as a checkpoint.
 
-use std::sync::Arc;
-
 use anyhow::{Context, Result, bail};
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
@@ -18,7 +16,6 @@ use super::{CREATED_BY, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
-use crate::run::lock::LockHold;
 use crate::run::{
     RUN_VERSION, RunInfo, RunLock, TwoStage, files, load_checkpoint, remove_stale_temp_files,
 };
@@ -79,6 +76,8 @@ pub struct RunState {
     pub iteration: u64,
     /// The `nl-ts` first stage.
     pub teacher: Option<teacher::Teacher>,
+    /// The run folder's lock, held while the state lives.
+    pub lock: RunLock,
 }
 
 /// Builds the checkpoint of the current state.
@@ -131,8 +130,8 @@ pub fn make_checkpoint(
 }
 
 /// Sets up a new run in `opts.out` (refusing one that holds a run), holding
-/// the folder's lock ([`crate::run::lock`]) in the returned state's
-/// `info` until the state is dropped.
+/// the folder's lock ([`crate::run::lock`]) in the returned state until
+/// it is dropped.
 pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
     let out = &opts.out;
     if out.join(files::CHECKPOINT).exists() || out.join(files::RUN).exists() {
@@ -199,7 +198,6 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         template: placed.fit.clone(),
         created_by: CREATED_BY.into(),
         two_stage: None,
-        lock: LockHold(Some(Arc::new(lock))),
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
@@ -216,6 +214,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         optim: AdamConfig::new().init(),
         iteration: 0,
         teacher,
+        lock,
     })
 }
 
@@ -252,12 +251,13 @@ fn with_teacher(
 
 /// A run folder with `run.json` and `template.glb` but no checkpoint (the
 /// fit was stopped before its first one): the model initialised as
-/// [`new_run`] initialised it, at iteration 0.
+/// [`new_run`] initialised it, at iteration 0, holding `lock`.
 fn restart_run(
     opts: &FitOptions,
     ds: &Dataset,
     device: &Device,
     info: RunInfo,
+    lock: RunLock,
 ) -> Result<RunState> {
     let out = &opts.out;
     let template_path = out.join(files::TEMPLATE);
@@ -286,17 +286,18 @@ fn restart_run(
         optim: AdamConfig::new().init(),
         iteration: 0,
         teacher,
+        lock,
     })
 }
 
 /// Loads the run in `opts.out` for a resume, refusing a dataset that differs;
 /// a run without a checkpoint yet starts again from iteration 0. Refuses a
 /// run another fit holds the lock of ([`crate::run::lock`]); the returned
-/// state's `info` holds it until dropped.
+/// state holds it until dropped.
 pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunState> {
     let out = &opts.out;
-    let mut info = RunInfo::load(out)?;
-    info.lock = LockHold(Some(Arc::new(RunLock::acquire(out)?)));
+    let info = RunInfo::load(out)?;
+    let lock = RunLock::acquire(out)?;
     let fp = data::fingerprint(ds)?;
     data::check_matches(
         &info.config,
@@ -344,7 +345,7 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
     if !path.exists() {
         // Stopped before its first checkpoint: start the run over from
         // iteration 0 exactly as `new_run` did (same seed, same template).
-        return restart_run(opts, ds, device, info);
+        return restart_run(opts, ds, device, info, lock);
     }
     let ckpt = Checkpoint::load(&path)?;
     if ckpt.meta.dataset != info.fingerprint || ckpt.meta.config != info.config {
@@ -367,5 +368,6 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
         optim,
         iteration: ckpt.meta.iteration,
         teacher,
+        lock,
     })
 }
