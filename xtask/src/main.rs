@@ -14,9 +14,12 @@
 //! - `cargo xtask ablation [--preset small|tiny] [--iters N] [--jobs J]
 //!   [--out DIR]`: the paper's Table 2 on the synthetic subject (captures,
 //!   the five fits, eval, a Markdown table).
+//! - `cargo xtask fuzz [--seconds N] [--seed S] [--known]`: the fuzz-style
+//!   parser tests of travatar-core in release, N seconds per parser (`fuzz.rs`).
 
 mod ablation;
 mod demo;
+mod fuzz;
 mod layers;
 mod setup;
 
@@ -29,6 +32,7 @@ fn main() -> ExitCode {
         Some("demo") => demo::run(&args[1..]),
         Some("ablation") => ablation::run(&args[1..]),
         Some("layers") => layers::run(&args[1..]),
+        Some("fuzz") => fuzz::run(&args[1..]),
         Some("setup") => setup::install().map(|_| ()),
         _ => {
             eprintln!(
@@ -38,6 +42,7 @@ fn main() -> ExitCode {
                  demo [--headless] [--out DIR] [--frames N]  the demo avatar relit and animated (PNGs under target/demo/)\n  \
                  ablation [--preset small|tiny] [--iters N] [--jobs J] [--out DIR]\n                  \
                  the paper's Table 2 on the synthetic subject (target/ablation/table.md)\n  \
+                 fuzz [--seconds N] [--seed S] [--known]  fuzz-style parser tests, N s per parser (release)\n  \
                  layers           check that no module imports a module that imports it back\n  \
                  setup            only install what the tests need"
             );
