@@ -17,17 +17,20 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use travatar_core::dataset::{Dataset, DatasetMeta, DatasetWriter, FrameRecord, HeadPose};
+use travatar_core::dataset::{
+    Blendshapes, Dataset, DatasetMeta, DatasetWriter, FrameRecord, HeadPose,
+};
 use travatar_core::drive::{BlendshapeFrame, CsvClip, CsvOptions, LiveLinkPacket, arkit};
 use travatar_core::envmap::EnvMap;
 use travatar_core::imageio::{self, LinearImage};
 use travatar_core::package::{Package, parse_manifest};
+use travatar_core::pattern::{Frame, FrameKind, parse_schedule, schedule_to_jsonl};
 use travatar_core::rig::{Light, Rig, krt, stage};
 use travatar_core::{mesh, scene};
 
-/// Cases per parser when neither variable is set (about 20 s in debug on a
-/// busy 2-core machine for all parsers together).
-const DEFAULT_CASES: u64 = 3000;
+/// Cases per parser when neither variable is set (all parsers together: about
+/// 10 s in debug on a quiet 2-core machine, up to 40 s on a busy one).
+const DEFAULT_CASES: u64 = 2000;
 
 /// A seeded xorshift64* generator.
 struct Rng(u64);
@@ -503,6 +506,49 @@ fn dataset_target() -> Target {
     }
 }
 
+fn blendshapes_and_schedule_targets() -> Vec<Target> {
+    let shapes = Blendshapes {
+        names: vec![
+            "jawOpen".into(),
+            "eyeBlinkLeft".into(),
+            "mouthSmileLeft".into(),
+        ],
+        rows: (0..4u64)
+            .map(|f| (f * 2, vec![f as f32 * 0.25, 0.5, 1.0 - f as f32 * 0.1]))
+            .collect(),
+    };
+    let csv = shapes.to_csv().into_bytes();
+    let frames = vec![
+        Frame::new(0, FrameKind::Full, None, vec![1.0; 4]),
+        Frame::new(1, FrameKind::Olat, Some(2), vec![0.0, 0.0, 1.0, 0.0]),
+        Frame::new(2, FrameKind::Group, Some(1), vec![0.1, 1.0, 1.0, 0.1]),
+        Frame::new(3, FrameKind::Env, None, vec![0.3, 0.2, 0.7, 0.05]),
+    ];
+    let jsonl = schedule_to_jsonl(&frames).unwrap().into_bytes();
+    vec![
+        Target {
+            name: "blendshapes.csv (Blendshapes::parse)",
+            generate: generic(vec![csv], true),
+            run: Box::new(|b| {
+                Blendshapes::parse(&text(b), Path::new("blendshapes.csv"))
+                    .map(drop)
+                    .map_err(err)
+            }),
+            cost: 1,
+        },
+        Target {
+            name: "schedule.jsonl (pattern::parse_schedule)",
+            generate: generic(vec![jsonl], true),
+            run: Box::new(|b| {
+                parse_schedule(&text(b), Path::new("schedule.jsonl"), 4)
+                    .map(drop)
+                    .map_err(err)
+            }),
+            cost: 1,
+        },
+    ]
+}
+
 fn scene_target() -> Target {
     let scene = scene::demo_head(2, 2, 7).unwrap();
     let seed = scene.to_bytes().unwrap();
@@ -730,6 +776,21 @@ fn known_panic(target: &str, case: &[u8]) -> Option<&'static str> {
         .and_then(|a| a.as_array())
         .map_or(0, Vec::len) as u64;
     let meshes = v.get("meshes")?.as_array()?;
+    // gltf::accessor::util: `offset + stride * (count - 1)` overflows for an
+    // accessor of count 0 or a huge count or offset (debug builds).
+    let overflowing_accessor = v
+        .get("accessors")
+        .and_then(|a| a.as_array())
+        .is_some_and(|a| {
+            a.iter().any(|x| {
+                let field = |k: &str| x.get(k).and_then(|c| c.as_u64());
+                field("count").is_some_and(|c| c == 0 || c >= 1 << 48)
+                    || field("byteOffset").is_some_and(|o| o >= 1 << 48)
+            })
+        });
+    if overflowing_accessor {
+        return Some("accessor of count 0 or a count or offset past 2^48");
+    }
     let out_of_range = meshes.iter().any(|m| {
         m.get("primitives")
             .and_then(|p| p.as_array())
@@ -788,6 +849,7 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     targets.extend(image_targets());
     targets.extend(rig_targets());
     targets.push(dataset_target());
+    targets.extend(blendshapes_and_schedule_targets());
     targets.push(scene_target());
     targets.extend(package_targets());
     targets.extend(drive_targets());
@@ -812,8 +874,12 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     let started = Instant::now();
     let mut rows = Vec::new();
     let mut failures = Vec::new();
-    for (ti, t) in targets.iter().enumerate() {
-        let mut rng = Rng::new(seed ^ ((ti as u64 + 1) << 32));
+    for t in &targets {
+        // Seeded by the name, so that adding a parser leaves the others' cases.
+        let name_hash = t.name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        let mut rng = Rng::new(seed ^ name_hash);
         let budget = seconds.map(Duration::from_secs);
         let n = cases.unwrap_or((DEFAULT_CASES / t.cost).max(1));
         let t0 = Instant::now();
@@ -921,8 +987,19 @@ fn known_gltf_panics() {
     glb.extend_from_slice(&2u32.to_le_bytes());
     glb.extend_from_slice(&1u32.to_le_bytes());
     glb.extend_from_slice(&[0; 8]);
+    // The template of `mesh::save_gltf` with its first accessor's count 0.
+    let p = dir.join("seed.gltf");
+    mesh::save_gltf(&mesh::procedural::head(4, 6), &p).unwrap();
+    let seed = std::fs::read_to_string(&p).unwrap();
+    let at = seed.find("\"count\": ").unwrap() + "\"count\": ".len();
+    let end = at + seed[at..].find(|c: char| !c.is_ascii_digit()).unwrap();
+    let empty = format!("{}0{}", &seed[..at], &seed[end..]).into_bytes();
     let mut panicked = Vec::new();
-    for (name, bytes) in [("known.gltf", &gltf[..]), ("known.glb", &glb[..])] {
+    for (name, bytes) in [
+        ("known.gltf", &gltf[..]),
+        ("known.glb", &glb[..]),
+        ("known-count-0.gltf", &empty[..]),
+    ] {
         let p = dir.join(name);
         std::fs::write(&p, bytes).unwrap();
         assert!(known_panic("glTF", bytes).is_some());
