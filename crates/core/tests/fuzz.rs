@@ -791,6 +791,27 @@ fn known_panic(target: &str, case: &[u8]) -> Option<&'static str> {
     if overflowing_accessor {
         return Some("accessor of count 0 or a count or offset past 2^48");
     }
+    let accessors = v.get("accessors").and_then(|a| a.as_array());
+    // gltf::mesh::Reader::read_indices: `unreachable!` for indices that are
+    // not unsigned bytes, shorts or ints.
+    let bad_indices = meshes.iter().any(|m| {
+        m.get("primitives")
+            .and_then(|p| p.as_array())
+            .is_some_and(|ps| {
+                ps.iter().any(|p| {
+                    p.get("indices").and_then(|i| i.as_u64()).is_some_and(|i| {
+                        let kind = accessors
+                            .and_then(|a| a.get(i as usize))
+                            .and_then(|a| a.get("componentType"))
+                            .and_then(|c| c.as_u64());
+                        !matches!(kind, Some(5121 | 5123 | 5125))
+                    })
+                })
+            })
+    });
+    if bad_indices {
+        return Some("indices accessor not of unsigned integers");
+    }
     let out_of_range = meshes.iter().any(|m| {
         m.get("primitives")
             .and_then(|p| p.as_array())
@@ -994,11 +1015,14 @@ fn known_gltf_panics() {
     let at = seed.find("\"count\": ").unwrap() + "\"count\": ".len();
     let end = at + seed[at..].find(|c: char| !c.is_ascii_digit()).unwrap();
     let empty = format!("{}0{}", &seed[..at], &seed[end..]).into_bytes();
+    // The same template with float indices (componentType 5126, not 5125).
+    let float_indices = seed.replacen("5125", "5126", 1).into_bytes();
     let mut panicked = Vec::new();
     for (name, bytes) in [
         ("known.gltf", &gltf[..]),
         ("known.glb", &glb[..]),
         ("known-count-0.gltf", &empty[..]),
+        ("known-float-indices.gltf", &float_indices[..]),
     ] {
         let p = dir.join(name);
         std::fs::write(&p, bytes).unwrap();
