@@ -10,7 +10,11 @@
 //! `TRAVATAR_FUZZ_SECONDS=S` runs each parser for S seconds instead
 //! (`cargo xtask fuzz --seconds S` does that in release).
 //! `TRAVATAR_FUZZ_SEED` changes the seed. The table (parser, cases, errors,
-//! panics) is printed with `-- --nocapture`.
+//! panics) is printed with `-- --nocapture`. Cases that reach the known,
+//! unfixed panics in the `gltf` crate ([`known_panic`]) are counted as
+//! "known" and not run unless `TRAVATAR_FUZZ_KNOWN=1`; `known_gltf_panics`
+//! (ignored) keeps one input of each. The main test replaces the panic hook
+//! while it runs, so run the ignored test on its own to see its messages.
 
 use std::io::{Cursor, Read, Write};
 use std::panic::{AssertUnwindSafe, catch_unwind};
