@@ -1,4 +1,4 @@
-//! `cargo xtask fuzz [--seconds N] [--seed S] [--known]`: the fuzz-style
+//! `cargo xtask fuzz [--seconds N] [--seed S]`: the fuzz-style
 //! parser tests (`crates/core/tests/fuzz.rs`) in release, for N seconds per
 //! parser (default 10), printing their table.
 
@@ -6,11 +6,10 @@ use anyhow::{Context, Result, bail};
 use std::process::Command;
 
 /// Runs `cargo test --release -p travatar-core --test fuzz` with
-/// `TRAVATAR_FUZZ_SECONDS=N` (and `TRAVATAR_FUZZ_SEED`, `TRAVATAR_FUZZ_KNOWN`).
+/// `TRAVATAR_FUZZ_SECONDS=N` (and `TRAVATAR_FUZZ_SEED`).
 pub fn run(args: &[String]) -> Result<()> {
     let mut seconds: u64 = 10;
     let mut seed: Option<u64> = None;
-    let mut known = false;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -30,9 +29,8 @@ pub fn run(args: &[String]) -> Result<()> {
                         .with_context(|| format!("--seed {v:?}: expected a whole number"))?,
                 );
             }
-            "--known" => known = true,
             other => bail!(
-                "unknown argument {other:?} (usage: cargo xtask fuzz [--seconds N] [--seed S] [--known])"
+                "unknown argument {other:?} (usage: cargo xtask fuzz [--seconds N] [--seed S])"
             ),
         }
     }
@@ -52,9 +50,6 @@ pub fn run(args: &[String]) -> Result<()> {
         .env_remove("TRAVATAR_FUZZ_CASES");
     if let Some(s) = seed {
         cmd.env("TRAVATAR_FUZZ_SEED", s.to_string());
-    }
-    if known {
-        cmd.env("TRAVATAR_FUZZ_KNOWN", "1");
     }
     eprintln!(
         "xtask: fuzzing each parser for {seconds} s (cargo test --release -p travatar-core --test fuzz)"

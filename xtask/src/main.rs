@@ -14,7 +14,7 @@
 //! - `cargo xtask ablation [--preset small|tiny] [--iters N] [--jobs J]
 //!   [--out DIR]`: the paper's Table 2 on the synthetic subject (captures,
 //!   the five fits, eval, a Markdown table).
-//! - `cargo xtask fuzz [--seconds N] [--seed S] [--known]`: the fuzz-style
+//! - `cargo xtask fuzz [--seconds N] [--seed S]`: the fuzz-style
 //!   parser tests of travatar-core in release, N seconds per parser (`fuzz.rs`).
 
 mod ablation;
@@ -42,7 +42,7 @@ fn main() -> ExitCode {
                  demo [--headless] [--out DIR] [--frames N]  the demo avatar relit and animated (PNGs under target/demo/)\n  \
                  ablation [--preset small|tiny] [--iters N] [--jobs J] [--out DIR]\n                  \
                  the paper's Table 2 on the synthetic subject (target/ablation/table.md)\n  \
-                 fuzz [--seconds N] [--seed S] [--known]  fuzz-style parser tests, N s per parser (release)\n  \
+                 fuzz [--seconds N] [--seed S]  fuzz-style parser tests, N s per parser (release)\n  \
                  layers           check that no module imports a module that imports it back\n  \
                  setup            only install what the tests need"
             );

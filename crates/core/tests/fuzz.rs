@@ -10,11 +10,10 @@
 //! `TRAVATAR_FUZZ_SECONDS=S` runs each parser for S seconds instead
 //! (`cargo xtask fuzz --seconds S` does that in release).
 //! `TRAVATAR_FUZZ_SEED` changes the seed. The table (parser, cases, errors,
-//! panics) is printed with `-- --nocapture`. Cases that reach the known,
-//! unfixed panics in the `gltf` crate ([`known_panic`]) are counted as
-//! "known" and not run unless `TRAVATAR_FUZZ_KNOWN=1`; `known_gltf_panics`
-//! (ignored) keeps one input of each. The main test replaces the panic hook
-//! while it runs, so run the ignored test on its own to see its messages.
+//! panics) is printed with `-- --nocapture`. The inputs on which this test
+//! found the `gltf` crate panicking are kept in
+//! `inputs_the_gltf_crate_panics_on_are_errors`. The main test replaces the
+//! panic hook while it runs.
 
 use std::io::{Cursor, Read, Write};
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -752,85 +751,6 @@ fn gltf_targets() -> Vec<Target> {
     ]
 }
 
-/// Panics found by this test in the `gltf` crate (1.4.1) under
-/// `mesh::load_gltf`, not fixed yet: such cases are counted as "known" and not
-/// run unless `TRAVATAR_FUZZ_KNOWN=1`. `None` for any other case.
-fn known_panic(target: &str, case: &[u8]) -> Option<&'static str> {
-    if !target.starts_with("glTF") {
-        return None;
-    }
-    let word = |i: usize| {
-        case.get(i..i + 4)
-            .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
-    };
-    let json = if case.starts_with(b"glTF") {
-        // gltf::binary: `header.length - 12` overflows (debug builds).
-        if word(8).is_some_and(|l| l < 12) {
-            return Some("GLB header length < 12");
-        }
-        let n = word(12).unwrap_or(0) as usize;
-        case.get(20..20usize.saturating_add(n)).unwrap_or(&[])
-    } else {
-        case
-    };
-    // gltf-json's validation indexes `accessors[POSITION]` unchecked.
-    let v: serde_json::Value = serde_json::from_slice(json).ok()?;
-    let n_accessors = v
-        .get("accessors")
-        .and_then(|a| a.as_array())
-        .map_or(0, Vec::len) as u64;
-    let meshes = v.get("meshes")?.as_array()?;
-    // gltf::accessor::util: `offset + stride * (count - 1)` overflows for an
-    // accessor of count 0 or a huge count or offset (debug builds).
-    let overflowing_accessor = v
-        .get("accessors")
-        .and_then(|a| a.as_array())
-        .is_some_and(|a| {
-            a.iter().any(|x| {
-                let field = |k: &str| x.get(k).and_then(|c| c.as_u64());
-                field("count").is_some_and(|c| c == 0 || c >= 1 << 48)
-                    || field("byteOffset").is_some_and(|o| o >= 1 << 48)
-            })
-        });
-    if overflowing_accessor {
-        return Some("accessor of count 0 or a count or offset past 2^48");
-    }
-    let accessors = v.get("accessors").and_then(|a| a.as_array());
-    // gltf::mesh::Reader::read_indices: `unreachable!` for indices that are
-    // not unsigned bytes, shorts or ints.
-    let bad_indices = meshes.iter().any(|m| {
-        m.get("primitives")
-            .and_then(|p| p.as_array())
-            .is_some_and(|ps| {
-                ps.iter().any(|p| {
-                    p.get("indices").and_then(|i| i.as_u64()).is_some_and(|i| {
-                        let kind = accessors
-                            .and_then(|a| a.get(i as usize))
-                            .and_then(|a| a.get("componentType"))
-                            .and_then(|c| c.as_u64());
-                        !matches!(kind, Some(5121 | 5123 | 5125))
-                    })
-                })
-            })
-    });
-    if bad_indices {
-        return Some("indices accessor not of unsigned integers");
-    }
-    let out_of_range = meshes.iter().any(|m| {
-        m.get("primitives")
-            .and_then(|p| p.as_array())
-            .is_some_and(|ps| {
-                ps.iter().any(|p| {
-                    p.get("attributes")
-                        .and_then(|a| a.get("POSITION"))
-                        .and_then(|i| i.as_u64())
-                        .is_some_and(|i| i >= n_accessors)
-                })
-            })
-    });
-    out_of_range.then_some("POSITION accessor index past the accessors")
-}
-
 /// Panic messages caught by the hook, with where they happened.
 static PANICS: Mutex<Vec<String>> = Mutex::new(Vec::new());
 
@@ -857,7 +777,6 @@ struct Row {
     cases: u64,
     errors: u64,
     panics: u64,
-    known: u64,
     slowest: Duration,
     total: Duration,
 }
@@ -867,7 +786,6 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     let cases = env_u64("TRAVATAR_FUZZ_CASES");
     let seconds = env_u64("TRAVATAR_FUZZ_SECONDS");
     let seed = env_u64("TRAVATAR_FUZZ_SEED").unwrap_or(0x7_2A7A_7A12);
-    let run_known = env_u64("TRAVATAR_FUZZ_KNOWN") == Some(1);
 
     let mut targets = Vec::new();
     targets.extend(envmap_targets());
@@ -913,7 +831,6 @@ fn parsers_survive_arbitrary_and_mutated_input() {
             cases: 0,
             errors: 0,
             panics: 0,
-            known: 0,
             slowest: Duration::ZERO,
             total: Duration::ZERO,
         };
@@ -924,11 +841,6 @@ fn parsers_survive_arbitrary_and_mutated_input() {
                 _ => {}
             }
             let case = (t.generate)(&mut rng);
-            if !run_known && known_panic(t.name, &case).is_some() {
-                row.known += 1;
-                row.cases += 1;
-                continue;
-            }
             let c0 = Instant::now();
             let outcome = catch_unwind(AssertUnwindSafe(|| (t.run)(&case)));
             row.slowest = row.slowest.max(c0.elapsed());
@@ -969,26 +881,24 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     let _ = std::fs::remove_dir_all(tmp_dir());
 
     println!(
-        "\n{:<48} {:>8} {:>8} {:>7} {:>6} {:>12} {:>8}",
-        "parser", "cases", "errors", "panics", "known", "slowest (ms)", "time (s)"
+        "\n{:<48} {:>8} {:>8} {:>7} {:>12} {:>8}",
+        "parser", "cases", "errors", "panics", "slowest (ms)", "time (s)"
     );
     for r in &rows {
         println!(
-            "{:<48} {:>8} {:>8} {:>7} {:>6} {:>12.1} {:>8.2}",
+            "{:<48} {:>8} {:>8} {:>7} {:>12.1} {:>8.2}",
             r.name,
             r.cases,
             r.errors,
             r.panics,
-            r.known,
             r.slowest.as_secs_f64() * 1e3,
             r.total.as_secs_f64()
         );
     }
     let total: u64 = rows.iter().map(|r| r.cases).sum();
     let panics: u64 = rows.iter().map(|r| r.panics).sum();
-    let known: u64 = rows.iter().map(|r| r.known).sum();
     println!(
-        "{total} cases, {panics} panics, {known} known panics not run, {:.1} s (seed {seed:#x})",
+        "{total} cases, {panics} panics, {:.1} s (seed {seed:#x})",
         started.elapsed().as_secs_f64()
     );
     assert!(
@@ -999,11 +909,11 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     );
 }
 
-/// The smallest inputs of the known panics, so that they stay recorded:
-/// ignored until the `gltf` crate (or a check before it) is fixed.
+/// The smallest inputs this test found the `gltf` crate (1.4.1) panicking
+/// on (index out of bounds, `unreachable!`, integer overflow): each is now
+/// an error of `mesh::load_gltf`'s structure checks, naming the field.
 #[test]
-#[ignore = "known panics in the gltf crate, not fixed yet (docs/reliability.md)"]
-fn known_gltf_panics() {
+fn inputs_the_gltf_crate_panics_on_are_errors() {
     let dir = std::env::temp_dir().join(format!("travatar-fuzz-known-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let gltf =
@@ -1030,9 +940,10 @@ fn known_gltf_panics() {
     ] {
         let p = dir.join(name);
         std::fs::write(&p, bytes).unwrap();
-        assert!(known_panic("glTF", bytes).is_some());
-        if catch_unwind(|| mesh::load_gltf(&p).map(drop)).is_err() {
-            panicked.push(name);
+        match catch_unwind(|| mesh::load_gltf(&p).map(drop)) {
+            Err(_) => panicked.push(name),
+            Ok(Ok(())) => panic!("{name} loads"),
+            Ok(Err(e)) => eprintln!("{name}: {e}"),
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -33,6 +33,7 @@ pub const FACE_WEIGHT_ATTRIBUTE: &str = "_FACE_WEIGHT";
 /// for what is read). Every error names the file and the field.
 pub fn load_gltf(path: &Path) -> Result<Mesh> {
     let bytes = io::read(path)?;
+    super::gltf_check::check(path, &bytes)?;
     let gltf = gltf::Gltf::from_slice(&bytes)
         .map_err(|e| Error::format(path, format!("not a valid glTF file: {e}")))?;
     let buffers = load_buffers(path, &gltf)?;

@@ -18,6 +18,7 @@
 //! projection) and [`procedural`] (test meshes).
 
 pub mod face_weight;
+mod gltf_check;
 pub mod gltf_io;
 pub mod laplacian;
 pub mod procedural;
