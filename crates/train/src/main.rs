@@ -53,6 +53,10 @@ enum Command {
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
+        /// Skip a step whose decoded voxels, geometry or loss are not finite
+        /// (NaN or infinite) instead of stopping the fit there.
+        #[arg(long)]
+        skip_non_finite: bool,
         /// ours, or one of the paper's ablation baselines.
         #[arg(long, value_enum, default_value_t = Variant::Ours)]
         variant: Variant,
@@ -160,6 +164,7 @@ fn run() -> anyhow::Result<i32> {
             weights,
             warmup,
             resume,
+            skip_non_finite,
             variant,
             teacher,
             env_dir,
@@ -218,6 +223,7 @@ fn run() -> anyhow::Result<i32> {
                 progress: !quiet,
                 vgg,
                 patch,
+                skip_non_finite,
                 stop,
             };
             let r = fit(&opts)?;
@@ -236,6 +242,12 @@ fn run() -> anyhow::Result<i32> {
                 },
                 out.display()
             );
+            if r.skipped > 0 {
+                eprintln!(
+                    "{} steps skipped: their decoded tensors or loss were not finite",
+                    r.skipped
+                );
+            }
             Ok(if r.interrupted { 130 } else { 0 })
         }
         Command::Eval {

@@ -34,7 +34,7 @@ pub mod state;
 pub mod teacher;
 pub mod variant;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -103,6 +103,9 @@ pub struct FitOptions {
     /// Side of the square image patch per batch image for the VGG and GAN
     /// losses (0: no patches, those terms are skipped).
     pub patch: usize,
+    /// Skip a step whose decoded tensors or loss are not finite instead of
+    /// stopping the fit ([`objective::NonFiniteStep`]).
+    pub skip_non_finite: bool,
     /// Set (e.g. by a Ctrl-C handler) to stop after the current iteration
     /// with a checkpoint.
     pub stop: Arc<AtomicBool>,
@@ -121,6 +124,17 @@ pub struct FitReport {
     pub seconds: f64,
     /// The last logged row (total first).
     pub last: Vec<f64>,
+    /// Steps skipped as not finite (`--skip-non-finite`).
+    pub skipped: u64,
+}
+
+/// What a fit stopped by a non-finite step leaves of the run.
+fn kept_checkpoint(out: &Path) -> &'static str {
+    if out.join(files::CHECKPOINT).exists() {
+        "the last checkpoint is intact"
+    } else {
+        "no checkpoint was written yet"
+    }
 }
 
 /// True when every frame's light has at most two levels (lights on and a
@@ -214,6 +228,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
     let mut last = Vec::new();
     let mut it = iteration;
     let mut interrupted = false;
+    let mut skipped = 0u64;
     let save =
         |model: &AvatarModel, optim: &ModuleOptimizer, obj: &Objective, it: u64| -> Result<()> {
             let ck = make_checkpoint(model, optim, &info, it, obj.state_blobs()?)?;
@@ -227,14 +242,46 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         }
         let ts = Instant::now();
         let batch = sampler.batch(it);
-        let (loss, mut row) = objective.loss(&model, &batch)?;
+        let (loss, mut row) = match objective.loss(&model, &batch) {
+            Err(e) if opts.skip_non_finite && e.is::<objective::NonFiniteStep>() => {
+                skipped += 1;
+                it += 1;
+                bar.set_position(it);
+                continue;
+            }
+            Err(e) if e.is::<objective::NonFiniteStep>() => {
+                csv.flush()?;
+                return Err(e.context(format!(
+                    "iteration {it}: the fit stopped ({}); lower --lr, or pass \
+                     --skip-non-finite to skip such steps",
+                    kept_checkpoint(&opts.out)
+                )));
+            }
+            r => r?,
+        };
         let grads = if it < opts.warmup {
             let mut g = loss.backward();
             GradientsParams::from_params(&mut g, &model, &warm_ids)
         } else {
             GradientsParams::from_grads(loss.backward(), &model)
         };
+        let before = (model.clone(), optim.clone());
         model = optim.step(lr, model, grads);
+        if let Err(e) = objective::check_parameters(&model) {
+            if opts.skip_non_finite {
+                (model, optim) = before;
+                skipped += 1;
+                it += 1;
+                bar.set_position(it);
+                continue;
+            }
+            csv.flush()?;
+            return Err(e.context(format!(
+                "iteration {it}: the fit stopped before the step was kept ({}); lower --lr, \
+                 or pass --skip-non-finite to skip such steps",
+                kept_checkpoint(&opts.out)
+            )));
+        }
         if let Some(d) = objective.after_step(&model, &batch)?
             && names.last() == Some(&"discriminator")
         {
@@ -276,6 +323,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         interrupted,
         seconds: t0.elapsed().as_secs_f64(),
         last,
+        skipped,
     })
 }
 

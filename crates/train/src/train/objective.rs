@@ -36,6 +36,7 @@ use crate::loss::{
     PatchDiscriminatorConfig, PatchPair, RayPair, VggLoss, VggLossConfig, discriminator_loss,
     lighting_consistency, mask_weights, primitive_face_weight, total_loss,
 };
+use crate::model::AvatarOutputs;
 use crate::model::{AvatarInputs, AvatarModel, LightInput};
 use crate::render::{
     ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays,
@@ -414,6 +415,7 @@ impl Objective {
             view_dir: dirs,
             eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
         });
+        check_finite(&out)?;
         let mut rays = self.rays(batch).context("sampling the batch's rays")?;
         if let Some(t) = &self.teacher {
             rays.target = t.targets(
@@ -492,6 +494,16 @@ impl Objective {
             total = total + l.mul_scalar(LCL_WEIGHT);
             total_value += LCL_WEIGHT * v as f64;
             named.push(("lcl", v));
+        }
+        if !total_value.is_finite() {
+            let term = named
+                .iter()
+                .find(|(_, v)| !v.is_finite())
+                .map_or("the total".to_string(), |(n, _)| format!("loss term `{n}`"));
+            return Err(NonFiniteStep {
+                what: format!("the loss ({term})"),
+            }
+            .into());
         }
         let mut values = vec![total_value];
         for n in &self.names[1..] {
@@ -596,4 +608,70 @@ fn known_poses(ds: &Dataset, origin: Vec3, volradius: f32) -> Option<Vec<[f32; 1
             Some(v)
         })
         .collect()
+}
+
+/// A step whose decoded tensors or loss are not finite (NaN or infinite):
+/// [`super::fit`] stops there, with the last checkpoint intact, or skips
+/// the step with `--skip-non-finite`.
+#[derive(Debug)]
+pub struct NonFiniteStep {
+    /// The tensor or loss term.
+    pub what: String,
+}
+
+impl std::fmt::Display for NonFiniteStep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} is not finite (NaN or infinite)", self.what)
+    }
+}
+
+impl std::error::Error for NonFiniteStep {}
+
+/// True when `t` holds a NaN or an infinity (`t - t` is NaN exactly there).
+fn non_finite<const D: usize>(t: &Tensor<D>) -> bool {
+    (t.clone() - t.clone()).is_nan().any().into_scalar()
+}
+
+/// Refuses decoded geometry, transforms or voxels that are not finite,
+/// before they reach the marcher.
+fn check_finite(out: &AvatarOutputs) -> Result<()> {
+    for (what, bad) in [
+        ("the decoded mesh", non_finite(&out.vertices)),
+        (
+            "the decoded primitive transforms",
+            non_finite(&out.transforms),
+        ),
+        ("the decoded opacity", non_finite(&out.opacity)),
+        ("the decoded colour", non_finite(&out.rgb)),
+    ] {
+        if bad {
+            return Err(NonFiniteStep { what: what.into() }.into());
+        }
+    }
+    Ok(())
+}
+
+/// Finds a parameter holding a NaN or an infinity.
+struct NonFiniteParams(bool);
+
+impl burn::module::ModuleVisitor for NonFiniteParams {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        if !self.0 {
+            self.0 = non_finite(&param.val());
+        }
+    }
+}
+
+/// Refuses a model any of whose parameters is not finite (an optimizer step
+/// that diverged), before it is used or saved.
+pub fn check_parameters(model: &crate::model::AvatarModel) -> Result<()> {
+    let mut v = NonFiniteParams(false);
+    model.visit(&mut v);
+    if v.0 {
+        return Err(NonFiniteStep {
+            what: "the model's parameters after the optimizer step".into(),
+        }
+        .into());
+    }
+    Ok(())
 }
