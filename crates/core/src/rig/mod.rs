@@ -25,6 +25,10 @@ pub struct Light {
     pub position: [f64; 3],
 }
 
+/// Largest camera width or height a rig may declare, pixels (a camera's
+/// images are allocated from its size).
+pub const MAX_CAMERA_SIDE: u32 = 16384;
+
 /// One camera: OpenCV intrinsics, distortion and world-to-camera pose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Camera {
@@ -116,6 +120,12 @@ impl Camera {
         if self.width == 0 || self.height == 0 {
             return Err(format!(
                 "{at}: width and height must be positive, got {}x{}",
+                self.width, self.height
+            ));
+        }
+        if self.width > MAX_CAMERA_SIDE || self.height > MAX_CAMERA_SIDE {
+            return Err(format!(
+                "{at}: {}x{} pixels, past the limit of {MAX_CAMERA_SIDE} a side",
                 self.width, self.height
             ));
         }
@@ -401,6 +411,24 @@ mod tests {
             assert!(rig.save(&path).is_err());
             assert!(!path.exists());
             std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+
+    #[test]
+    fn cameras_past_the_size_limit_are_refused_by_name() {
+        for (w, h) in [
+            (100_000, 100_000),
+            (u32::MAX, u32::MAX),
+            (MAX_CAMERA_SIDE + 1, 1),
+        ] {
+            let mut rig = small_rig();
+            rig.cameras[1].width = w;
+            rig.cameras[1].height = h;
+            let m = error_of(&rig);
+            assert!(
+                m.contains("cameras[1]") && m.contains(&format!("{w}x{h}")) && m.contains("16384"),
+                "{m}"
+            );
         }
     }
 
