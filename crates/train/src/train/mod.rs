@@ -252,8 +252,8 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             Err(e) if e.is::<objective::NonFiniteStep>() => {
                 csv.flush()?;
                 return Err(e.context(format!(
-                    "iteration {it}: the fit stopped ({}); lower --lr, or pass \
-                     --skip-non-finite to skip such steps",
+                    "iteration {it}: the fit stopped ({}); lower --lr or check the dataset's \
+                     light and images, or pass --skip-non-finite to skip such steps",
                     kept_checkpoint(&opts.out)
                 )));
             }
@@ -277,8 +277,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             }
             csv.flush()?;
             return Err(e.context(format!(
-                "iteration {it}: the fit stopped before the step was kept ({}); lower --lr, \
-                 or pass --skip-non-finite to skip such steps",
+                "iteration {it}: the fit stopped before the step was kept ({}); lower --lr or \
+                 check the dataset's light and images, or pass --skip-non-finite to skip such \
+                 steps",
                 kept_checkpoint(&opts.out)
             )));
         }
