@@ -14,25 +14,11 @@ use std::time::{Duration, Instant};
 use common::{bin, make_dataset, run, tmp};
 use travatar_train::checkpoint::Checkpoint;
 
+/// [`fit_args`] with plots off and a checkpoint every iteration.
 fn fit_args<'a>(data: &'a Path, out: &'a Path, iters: &'a str) -> Vec<&'a str> {
-    vec![
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        out.to_str().unwrap(),
-        "--iters",
-        iters,
-        "--quiet",
-        "--preview-every",
-        "0",
-        "--plot-every",
-        "0",
-        "--checkpoint-every",
-        "1",
-    ]
+    let mut a = common::fit_args(data, out, iters);
+    a.extend(["--plot-every", "0", "--checkpoint-every", "1"]);
+    a
 }
 
 /// Temporary files of atomic writes in `dir` (`.<name>.tmp-<pid>` files).

@@ -8,7 +8,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{bin, err, fit, make_dataset, run, tmp};
+use common::{bin, err, fit, fit_args, make_dataset, run, tmp};
 
 fn lines(path: &Path) -> Vec<String> {
     std::fs::read_to_string(path)
@@ -16,23 +16,6 @@ fn lines(path: &Path) -> Vec<String> {
         .lines()
         .map(str::to_string)
         .collect()
-}
-
-fn fit_args<'a>(data: &'a Path, out: &'a Path, iters: &'a str) -> Vec<&'a str> {
-    vec![
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        out.to_str().unwrap(),
-        "--iters",
-        iters,
-        "--quiet",
-        "--preview-every",
-        "0",
-    ]
 }
 
 #[test]

@@ -9,24 +9,13 @@ mod common;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use common::{bin, fit, make_dataset, run, tmp};
+use common::{bin, fit, fit_args, make_dataset, run, tmp};
 
+/// [`fit_args`] of a resume.
 fn resume_args<'a>(data: &'a Path, out: &'a Path, iters: &'a str) -> Vec<&'a str> {
-    vec![
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        out.to_str().unwrap(),
-        "--iters",
-        iters,
-        "--quiet",
-        "--preview-every",
-        "0",
-        "--resume",
-    ]
+    let mut a = fit_args(data, out, iters);
+    a.push("--resume");
+    a
 }
 
 #[test]
@@ -79,7 +68,7 @@ fn a_running_fit_holds_its_folder_until_sigterm_stops_it() {
     let out = tmp("run-r");
     let mut child = bin()
         .env("RAYON_NUM_THREADS", "1")
-        .args(&resume_args(&data, &out, "100000")[..12])
+        .args(fit_args(&data, &out, "100000"))
         .args(["--checkpoint-every", "0"])
         .stderr(std::process::Stdio::piped())
         .spawn()

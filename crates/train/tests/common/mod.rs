@@ -259,3 +259,22 @@ pub fn fit(data: &Path, out: &Path, iters: u64, extra: &[&str]) -> std::process:
     a.extend_from_slice(extra);
     ok(&a)
 }
+
+/// The arguments of a quiet tiny-preset `fit` of `data` into `out` up to
+/// `iters` iterations, without previews.
+pub fn fit_args<'a>(data: &'a Path, out: &'a Path, iters: &'a str) -> Vec<&'a str> {
+    vec![
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        out.to_str().unwrap(),
+        "--iters",
+        iters,
+        "--quiet",
+        "--preview-every",
+        "0",
+    ]
+}
