@@ -627,51 +627,65 @@ impl std::fmt::Display for NonFiniteStep {
 
 impl std::error::Error for NonFiniteStep {}
 
-/// True when `t` holds a NaN or an infinity (`t - t` is NaN exactly there).
-fn non_finite<const D: usize>(t: &Tensor<D>) -> bool {
-    (t.clone() - t.clone()).is_nan().any().into_scalar()
+/// The sum of `t`, `[1]`: NaN or infinite exactly when `t` holds a NaN or
+/// an infinity, or values whose sum overflows f32 (far past any fit that
+/// has not diverged).
+fn sum_of<const D: usize>(t: &Tensor<D>) -> Tensor<1> {
+    t.clone().sum()
+}
+
+/// The sums, read back to the host in one copy.
+fn read_sums(sums: Vec<Tensor<1>>) -> Result<Vec<f32>> {
+    Tensor::cat(sums, 0)
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading the finiteness sums back: {e:?}"))
 }
 
 /// Refuses decoded geometry, transforms or voxels that are not finite,
-/// before they reach the marcher.
+/// before they reach the marcher (one host read per step).
 fn check_finite(out: &AvatarOutputs) -> Result<()> {
-    for (what, bad) in [
-        ("the decoded mesh", non_finite(&out.vertices)),
-        (
-            "the decoded primitive transforms",
-            non_finite(&out.transforms),
-        ),
-        ("the decoded opacity", non_finite(&out.opacity)),
-        ("the decoded colour", non_finite(&out.rgb)),
-    ] {
-        if bad {
-            return Err(NonFiniteStep { what: what.into() }.into());
+    let names = [
+        "the decoded mesh",
+        "the decoded primitive transforms",
+        "the decoded opacity",
+        "the decoded colour",
+    ];
+    let sums = read_sums(vec![
+        sum_of(&out.vertices),
+        sum_of(&out.transforms),
+        sum_of(&out.opacity),
+        sum_of(&out.rgb),
+    ])?;
+    match names.iter().zip(&sums).find(|(_, s)| !s.is_finite()) {
+        Some((what, _)) => Err(NonFiniteStep {
+            what: (*what).into(),
         }
+        .into()),
+        None => Ok(()),
     }
-    Ok(())
 }
 
-/// Finds a parameter holding a NaN or an infinity.
-struct NonFiniteParams(bool);
+/// The sums of every float parameter of a module.
+struct ParameterSums(Vec<Tensor<1>>);
 
-impl burn::module::ModuleVisitor for NonFiniteParams {
+impl burn::module::ModuleVisitor for ParameterSums {
     fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-        if !self.0 {
-            self.0 = non_finite(&param.val());
-        }
+        self.0.push(sum_of(&param.val()));
     }
 }
 
 /// Refuses a model any of whose parameters is not finite (an optimizer step
-/// that diverged), before it is used or saved.
+/// that diverged), before it is used or saved (one host read per step).
 pub fn check_parameters(model: &crate::model::AvatarModel) -> Result<()> {
-    let mut v = NonFiniteParams(false);
+    let mut v = ParameterSums(Vec::new());
     model.visit(&mut v);
-    if v.0 {
-        return Err(NonFiniteStep {
-            what: "the model's parameters after the optimizer step".into(),
-        }
-        .into());
+    if v.0.is_empty() || read_sums(v.0)?.iter().all(|s| s.is_finite()) {
+        return Ok(());
     }
-    Ok(())
+    Err(NonFiniteStep {
+        what: "the model's parameters after the optimizer step".into(),
+    }
+    .into())
 }
