@@ -15,7 +15,7 @@ use bevy::prelude::*;
 use common::*;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use travatar::core::package::{MANIFEST_FILE, Package};
 use travatar::core::raymarch::look_at;
 use travatar::{Avatar, AvatarAssetPlugin, AvatarPackage, AvatarPrimitives, DecodeState};
@@ -84,27 +84,6 @@ fn write_variants(dir: &Path) {
     .unwrap();
 }
 
-/// Updates `app` until no handle is loading; the final states.
-fn settle(app: &mut App, handles: &[Handle<AvatarPackage>]) -> Vec<LoadState> {
-    let t0 = Instant::now();
-    loop {
-        app.update();
-        let server = app.world().resource::<AssetServer>();
-        let states: Vec<LoadState> = handles
-            .iter()
-            .map(|h| server.get_load_state(h).unwrap_or(LoadState::NotLoaded))
-            .collect();
-        if states
-            .iter()
-            .all(|s| matches!(s, LoadState::Loaded | LoadState::Failed(_)))
-        {
-            return states;
-        }
-        assert!(t0.elapsed() < TIMEOUT, "packages still loading: {states:?}");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 fn failure(state: &LoadState) -> String {
     match state {
         LoadState::Failed(e) => {
@@ -147,7 +126,7 @@ fn loader_refuses_broken_and_mismatched_packages() {
         let server = app.world().resource::<AssetServer>();
         names.iter().map(|n| server.load(*n)).collect()
     };
-    let states = settle(&mut app, &handles);
+    let states = settle(&mut app, &handles, TIMEOUT);
     assert!(matches!(states[0], LoadState::Loaded), "{:?}", states[0]);
     let models = app.world().resource::<Assets<AvatarPackage>>();
     let good = models.get(&handles[0]).unwrap();

@@ -5,11 +5,13 @@
 //! the file and the tensor; none needs ONNX Runtime; the good fixture loads
 //! next to them and the app keeps updating.
 
+mod common;
+
 use bevy::asset::LoadState;
 use bevy::prelude::*;
 use std::io::{Cursor, Read, Write};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use travatar::{AvatarAssetPlugin, AvatarPackage};
 
 const TIMEOUT: Duration = Duration::from_secs(120);
@@ -223,27 +225,12 @@ fn bad_packages_fail_to_load_and_the_app_keeps_running() {
         },
         AvatarAssetPlugin::default(),
     ));
+    common::finish_plugins(&mut app);
     let handles: Vec<Handle<AvatarPackage>> = {
         let server = app.world().resource::<AssetServer>();
         cases.iter().map(|(n, _, _)| server.load(*n)).collect()
     };
-    let t0 = Instant::now();
-    let states = loop {
-        app.update();
-        let server = app.world().resource::<AssetServer>();
-        let states: Vec<LoadState> = handles
-            .iter()
-            .map(|h| server.get_load_state(h).unwrap_or(LoadState::NotLoaded))
-            .collect();
-        if states
-            .iter()
-            .all(|s| matches!(s, LoadState::Loaded | LoadState::Failed(_)))
-        {
-            break states;
-        }
-        assert!(t0.elapsed() < TIMEOUT, "still loading: {states:?}");
-        std::thread::sleep(Duration::from_millis(5));
-    };
+    let states = common::settle(&mut app, &handles, TIMEOUT);
     assert!(matches!(states[0], LoadState::Loaded), "{:?}", states[0]);
     for ((name, _, want), state) in cases.iter().zip(&states).skip(1) {
         let LoadState::Failed(e) = state else {

@@ -125,3 +125,30 @@ pub fn have_runtime(test: &str) -> bool {
     )
     .is_some()
 }
+
+/// Updates `app` until none of `handles` is loading (at most `timeout`);
+/// their final states.
+pub fn settle<A: Asset>(
+    app: &mut App,
+    handles: &[Handle<A>],
+    timeout: Duration,
+) -> Vec<bevy::asset::LoadState> {
+    use bevy::asset::LoadState;
+    let t0 = Instant::now();
+    loop {
+        app.update();
+        let server = app.world().resource::<AssetServer>();
+        let states: Vec<LoadState> = handles
+            .iter()
+            .map(|h| server.get_load_state(h).unwrap_or(LoadState::NotLoaded))
+            .collect();
+        if states
+            .iter()
+            .all(|s| matches!(s, LoadState::Loaded | LoadState::Failed(_)))
+        {
+            return states;
+        }
+        assert!(t0.elapsed() < timeout, "assets still loading: {states:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
