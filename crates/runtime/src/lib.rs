@@ -1,12 +1,19 @@
-//! The ONNX Runtime side of the plugin, in one place: the process-wide
+//! The ONNX Runtime side of travatar, in one place (engine-free: the Bevy
+//! plugin re-exports it as `travatar::runtime`, and `travatar-train eval
+//! --package` scores packages with it): the process-wide
 //! environment (the library is loaded at run time, `ort`'s `load-dynamic`),
 //! a [`Decoder`] (one `ort` session over a package's `decoders.onnx`,
-//! checked against the manifest) and one decode run.
+//! checked against the manifest) and one decode run, and the checks of a
+//! package's ONNX files that need no runtime ([`check`]).
 //!
 //! The library is found at `ORT_DYLIB_PATH` ([`DYLIB_ENV`]), else at
 //! [`DEFAULT_DYLIB`] under the current folder (where `cargo xtask test`
 //! installs it). Without it nothing here panics: [`environment`] says what
 //! is missing, once per process, and every caller gets that message.
+
+pub mod check;
+
+pub use check::{ModelProblem, check_model, check_package};
 
 use ort::environment::Environment;
 use ort::session::{Session, SessionInputValue};
