@@ -307,6 +307,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
                 b: t.light.b.clone(),
             },
             head_pose: Some(t.act.pose.record()),
+            blendshapes: Some(t.act.weights.clone()),
         })?;
     }
 
@@ -360,6 +361,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
             for (k, cam) in stage.rig.cameras.iter().enumerate() {
                 writer_ref.write_test_image(&cam.name, i as u64, &shot.images[k])?;
                 writer_ref.write_test_background(&cam.name, i as u64, &shot.backgrounds[k])?;
+                writer_ref.write_test_mask(&cam.name, i as u64, &shot.coverage[k])?;
             }
             bar.inc(1);
             Ok(())

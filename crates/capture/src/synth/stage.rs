@@ -43,6 +43,9 @@ pub struct Shot {
     pub images: Vec<LinearImage>,
     /// Per camera: the background plate (the stage without the subject).
     pub backgrounds: Vec<LinearImage>,
+    /// Per camera: the subject's coverage of each pixel (the rasteriser's
+    /// alpha, `width * height` values in `[0, 1]`).
+    pub coverage: Vec<Vec<f32>>,
 }
 
 /// The prepared stage.
@@ -184,7 +187,10 @@ impl Stage {
     /// Every camera's picture and background plate under `light`.
     pub fn shoot(&self, posed: &Posed, light: &LightVector) -> Shot {
         let fgs = self.foregrounds(posed, light);
-        let (images, backgrounds) = fgs
+        let mut images = Vec::with_capacity(fgs.len());
+        let mut backgrounds = Vec::with_capacity(fgs.len());
+        let mut coverage = Vec::with_capacity(fgs.len());
+        let shots: Vec<_> = fgs
             .into_par_iter()
             .enumerate()
             .map(|(k, fg)| {
@@ -200,12 +206,19 @@ impl Stage {
                 (
                     to_image(cam.width, cam.height, cam.mono, &img),
                     to_image(cam.width, cam.height, cam.mono, &bg),
+                    fg.alpha,
                 )
             })
-            .unzip();
+            .collect();
+        for (i, b, a) in shots {
+            images.push(i);
+            backgrounds.push(b);
+            coverage.push(a);
+        }
         Shot {
             images,
             backgrounds,
+            coverage,
         }
     }
 }

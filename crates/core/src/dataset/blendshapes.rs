@@ -15,6 +15,26 @@ pub struct Blendshapes {
     pub rows: Vec<(u64, Vec<f32>)>,
 }
 
+/// `weights` (one per name of `from`) in the order of `to`: each name of
+/// `to` takes the weight of the same name in `from` (ASCII case ignored),
+/// 0 where `from` has none. Returns the weights and how many names matched.
+pub fn reorder<S: AsRef<str>>(from: &[String], weights: &[f32], to: &[S]) -> (Vec<f32>, usize) {
+    let mut matched = 0;
+    let out = to
+        .iter()
+        .map(
+            |n| match from.iter().position(|f| f.eq_ignore_ascii_case(n.as_ref())) {
+                Some(i) => {
+                    matched += 1;
+                    weights.get(i).copied().unwrap_or(0.0)
+                }
+                None => 0.0,
+            },
+        )
+        .collect();
+    (out, matched)
+}
+
 impl Blendshapes {
     /// Checks names (non-empty, unique, no commas or quotes) and row lengths
     /// and values (finite); the message names the row (from 0).

@@ -92,6 +92,15 @@ impl Layout {
             .join(frame_file(index, self.ext))
     }
 
+    /// `test/masks/<camera>/<index:06>.png`: the subject's coverage in test
+    /// frame `index` (8-bit grey, any image format; [`super::mask`]).
+    pub fn test_mask(&self, camera: &str, index: u64) -> PathBuf {
+        self.dir
+            .join("test/masks")
+            .join(camera)
+            .join(frame_file(index, "png"))
+    }
+
     /// `test/backgrounds/<camera>/<index:06>.<ext>`.
     pub fn test_background(&self, camera: &str, index: u64) -> PathBuf {
         self.dir

@@ -13,6 +13,7 @@
 //!   test/frames.jsonl       ground-truth frames under environment lighting (optional)
 //!   test/images/<camera>/<index:06>.png|exr
 //!   test/backgrounds/<camera>/<index:06>.png|exr   (backgrounds "per_frame")
+//!   test/masks/<camera>/<index:06>.png        the subject's coverage (optional)
 //!   blendshapes.csv         frame,<ARKit names>: one row per frame (optional)
 //!   template.glb            the template mesh (optional)
 //! ```
@@ -24,12 +25,13 @@ mod blendshapes;
 mod cache;
 pub mod layout;
 mod manifest;
+pub mod mask;
 mod reader;
 mod records;
 mod validate;
 mod writer;
 
-pub use blendshapes::Blendshapes;
+pub use blendshapes::{Blendshapes, reorder as reorder_blendshapes};
 pub use layout::Layout;
 pub use manifest::{
     Backgrounds, CameraSplit, DATASET_VERSION, DatasetMeta, Lighting, Manifest, Provenance,

@@ -37,6 +37,25 @@ fn parse_manifest(path: &Path) -> Result<Manifest> {
         .map_err(|e| Error::format(path, format!("not a valid dataset manifest: {e}")))
 }
 
+fn check_test_blendshapes(b: &Blendshapes, tests: &[TestFrameRecord], path: &Path) -> Result<()> {
+    for t in tests {
+        if let Some(w) = &t.blendshapes
+            && w.len() != b.names.len()
+        {
+            return Err(Error::format(
+                path,
+                format!(
+                    "test frame {}: {} blendshape weights, blendshapes.csv names {}",
+                    t.index,
+                    w.len(),
+                    b.names.len()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn check_blendshapes(b: &Blendshapes, frames: &[FrameRecord], path: &Path) -> Result<()> {
     for (r, ((frame, _), f)) in b.rows.iter().zip(frames).enumerate() {
         if *frame != f.index {
@@ -169,6 +188,7 @@ impl Dataset {
                 let path = layout.file(name);
                 let b = Blendshapes::parse(&io::read_to_string(&path)?, &path)?;
                 check_blendshapes(&b, &frames, &path)?;
+                check_test_blendshapes(&b, &test_frames, &layout.file(layout::TEST_FRAMES))?;
                 Some(b)
             }
             None if layout.file(layout::BLENDSHAPES).exists() => {
@@ -180,7 +200,18 @@ impl Dataset {
                     ),
                 ));
             }
-            None => None,
+            None => {
+                if let Some(t) = test_frames.iter().find(|t| t.blendshapes.is_some()) {
+                    return Err(Error::format(
+                        layout.file(layout::TEST_FRAMES),
+                        format!(
+                            "test frame {} has blendshapes, but the dataset has no blendshapes.csv to name them",
+                            t.index
+                        ),
+                    ));
+                }
+                None
+            }
         };
         if let Some(name) = &manifest.template {
             let path = layout.file(name);
@@ -350,6 +381,20 @@ impl Dataset {
         let c = self.camera_index(camera)?;
         let i = self.test_index(index)?;
         self.load(c, self.layout.test_image(camera, i))
+    }
+
+    /// The subject's coverage in test frame `index` as `camera` saw it
+    /// (`test/masks/`, values in `[0, 1]`), or `None` when the dataset has
+    /// no mask file for it ([`super::mask`] says what stands in).
+    pub fn test_mask(&self, camera: &str, index: u64) -> Result<Option<Vec<f32>>> {
+        let c = self.camera_index(camera)?;
+        let i = self.test_index(index)?;
+        let path = self.layout.test_mask(camera, i);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let cam = &self.rig.cameras[c];
+        super::mask::read_mask(&path, cam.width, cam.height).map(Some)
     }
 
     /// The background plate of `camera` for test frame `index`.

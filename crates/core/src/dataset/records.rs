@@ -61,6 +61,11 @@ pub struct TestFrameRecord {
     /// Head pose, where known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub head_pose: Option<HeadPose>,
+    /// The held-out expression's blendshape weights, in the column order of
+    /// the dataset's `blendshapes.csv`, where known (a synthetic capture
+    /// knows them; they drive a package's `expression.onnx` in eval).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blendshapes: Option<Vec<f32>>,
 }
 
 /// Checks a light vector: `n_lights` finite values >= 0.
@@ -112,6 +117,14 @@ impl TestFrameRecord {
             ("b", &self.light.b),
         ] {
             check_light(l, n_lights).map_err(|m| format!("light.{c}: {m}"))?;
+        }
+        if let Some(j) = self
+            .blendshapes
+            .iter()
+            .flatten()
+            .position(|v| !v.is_finite())
+        {
+            return Err(format!("blendshapes[{j}] is not finite"));
         }
         check_pose(&self.head_pose)
     }

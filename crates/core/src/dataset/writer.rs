@@ -306,6 +306,16 @@ impl DatasetWriter {
         self.put(Kind::TestBackground, camera, index, image)
     }
 
+    /// Writes the subject's coverage of test frame `index` as `camera` saw
+    /// it (`test/masks/<camera>/<index:06>.png`; `width * height` values in
+    /// `[0, 1]`). Masks are optional; eval uses them where present.
+    pub fn write_test_mask(&self, camera: &str, index: u64, coverage: &[f32]) -> Result<PathBuf> {
+        let path = self.layout.test_mask(camera, index);
+        let (_, cam) = self.camera(camera, &path)?;
+        super::mask::write_mask(&path, cam.width, cam.height, coverage)?;
+        Ok(path)
+    }
+
     /// Sets the blendshape weights (written by `finish`, which checks that
     /// there is one row per frame record, in order).
     pub fn set_blendshapes(&mut self, blendshapes: Blendshapes) -> Result<()> {

@@ -113,6 +113,7 @@ pub fn write_small(dir: &Path) -> Rig {
                 b: vec![0.3; n],
             },
             head_pose: None,
+            blendshapes: None,
         })
         .unwrap();
         for ci in 0..rig.cameras.len() {
