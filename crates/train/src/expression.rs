@@ -23,7 +23,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::leaky_relu;
 use serde::Serialize;
-use travatar_core::dataset::Dataset;
+use travatar_core::dataset::{Dataset, reorder_blendshapes};
 use travatar_core::drive::arkit::NAMES;
 
 use crate::infer::encode_frame;
@@ -183,12 +183,7 @@ fn arkit_rows(ds: &Dataset) -> Result<(BTreeMap<u64, Vec<f32>>, usize)> {
             ds.dir().display()
         )
     })?;
-    let column: Vec<Option<usize>> = bs
-        .names
-        .iter()
-        .map(|n| NAMES.iter().position(|a| a.eq_ignore_ascii_case(n)))
-        .collect();
-    let matched = column.iter().flatten().count();
+    let matched = reorder_blendshapes(&bs.names, &vec![0.0; bs.names.len()], &NAMES).1;
     if matched == 0 {
         bail!(
             "dataset {}: none of the blendshapes.csv columns is an ARKit blendshape name",
@@ -198,15 +193,7 @@ fn arkit_rows(ds: &Dataset) -> Result<(BTreeMap<u64, Vec<f32>>, usize)> {
     let rows = bs
         .rows
         .iter()
-        .map(|(f, w)| {
-            let mut v = vec![0.0; NAMES.len()];
-            for (c, &x) in column.iter().zip(w) {
-                if let Some(i) = c {
-                    v[*i] = x;
-                }
-            }
-            (*f, v)
-        })
+        .map(|(f, w)| (*f, reorder_blendshapes(&bs.names, w, &NAMES).0))
         .collect();
     Ok((rows, matched))
 }

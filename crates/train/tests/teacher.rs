@@ -53,11 +53,13 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
             image: &image,
             background: Some(&plate),
             gain,
+            focus: None,
         }],
         &SampleOptions {
             rays_per_image: 96,
             seed: 5,
             jitter: false,
+            focus_fraction: 0.0,
         },
     )
     .unwrap();
@@ -101,6 +103,7 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
             dt: raymarch::DEFAULT_DT,
         },
         encoder_res: res,
+        view_frame: info.view_frame,
     };
     let img = renderer
         .render(
@@ -111,7 +114,8 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
             gain,
             Some(&plate),
         )
-        .unwrap();
+        .unwrap()
+        .image;
     let w = cam.width as usize;
     let mut worst = 0f32;
     for (k, &[i, j]) in rays.pixels[0].iter().enumerate() {

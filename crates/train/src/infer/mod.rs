@@ -3,6 +3,9 @@
 //!
 //! - [`renderer`]: a view of the model through the reference marcher
 //!   ([`Renderer`], [`ViewLight`], [`view_direction`]);
+//! - [`view`]: decoded primitives composed, marched and formed into the
+//!   recorded image ([`Stage`], [`Decoded`], [`Pose`], [`Rendered`]), shared
+//!   with the scoring of packages;
 //! - [`images`]: the ground truth in a camera's units ([`target_units`]) and
 //!   the background plates ([`plate`]);
 //! - [`encode`]: a frame's expression code ([`encode_frame`]);
@@ -12,8 +15,10 @@ pub mod encode;
 pub mod frames;
 pub mod images;
 pub mod renderer;
+pub mod view;
 
 pub use encode::encode_frame;
 pub use frames::spread;
 pub use images::{grey_to_rgb, plate, target_units};
 pub use renderer::{Renderer, ViewLight, view_direction};
+pub use view::{Decoded, Look, Pose, Rendered, Stage};

@@ -29,6 +29,7 @@
 
 use anyhow::{Result, bail};
 use glam::{DMat3, DVec3, Vec3};
+use travatar_core::dataset::mask::plate_difference;
 use travatar_core::dataset::{Backgrounds, Dataset};
 use travatar_core::mesh::{Mesh, procedural};
 use travatar_core::rig::Camera;
@@ -82,26 +83,16 @@ pub fn convergence_point(cams: &[&Camera]) -> DVec3 {
     a.inverse() * b
 }
 
-/// Foreground masks of frame `frame` by background difference.
+/// Foreground masks of frame `frame` by background difference
+/// ([`plate_difference`], undilated).
 fn silhouettes(ds: &Dataset, cams: &[&Camera], frame: u64) -> Result<Vec<Vec<bool>>> {
-    let mut out = Vec::new();
-    for c in cams {
-        let img = ds.image(&c.name, frame)?;
-        let bg = ds.background(&c.name, frame)?;
-        let ch = img.channels as usize;
-        let diff: Vec<f32> = img
-            .data
-            .chunks(ch)
-            .zip(bg.data.chunks(ch))
-            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / ch as f32)
-            .collect();
-        let mut sorted = diff.clone();
-        sorted.sort_by(f32::total_cmp);
-        let p99 = sorted[(sorted.len() * 99 / 100).min(sorted.len() - 1)];
-        let thr = (0.25 * p99).max(0.01);
-        out.push(diff.iter().map(|d| *d > thr).collect());
-    }
-    Ok(out)
+    cams.iter()
+        .map(|c| {
+            let img = ds.image(&c.name, frame)?;
+            let bg = ds.background(&c.name, frame)?;
+            Ok(plate_difference(&img, &bg)?)
+        })
+        .collect()
 }
 
 /// Carves the visual hull; its points (world mm).

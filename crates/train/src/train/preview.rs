@@ -53,6 +53,7 @@ pub fn write(
             dt: DEFAULT_DT,
         },
         encoder_res: info.config.encoder_res,
+        view_frame: info.view_frame,
     };
     let frame = &ds.frames()[0];
     let views = encoder_views(
@@ -73,14 +74,16 @@ pub fn write(
         let cam = &ds.rig().cameras[ci];
         let gain = ds.manifest().gain_of(&name);
         let bg = plate(ds, &name, frame.index, false)?;
-        let pred = r.render(
-            &views,
-            ViewLight::Grey(&frame.light),
-            cam,
-            ci,
-            gain,
-            bg.as_deref(),
-        )?;
+        let pred = r
+            .render(
+                &views,
+                ViewLight::Grey(&frame.light),
+                cam,
+                ci,
+                gain,
+                bg.as_deref(),
+            )?
+            .image;
         let gt = target_units(&*ds.image(&name, frame.index)?, gain);
         let (w, h) = (cam.width as usize, cam.height as usize);
         let mut row = vec![0u8; 3 * w * 3 * h];

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 use travatar_core::dataset::{
-    Backgrounds, DatasetMeta, DatasetWriter, FrameRecord, RgbLight, TestFrameRecord,
+    Backgrounds, DatasetMeta, DatasetWriter, FrameRecord, HeadPose, RgbLight, TestFrameRecord,
 };
 use travatar_core::imageio::LinearImage;
 use travatar_core::raymarch::{self, Background, look_at};
@@ -91,11 +91,43 @@ pub fn make_dataset_with(
     test: bool,
     blendshapes: bool,
 ) -> PathBuf {
+    make_dataset_full(dir, frames, n_lights, test, blendshapes, false)
+}
+
+/// The head pose of frame `f` of a posed dataset: a turn of `f` degrees
+/// about +y and `f` mm along +x.
+pub fn pose_of_frame(f: usize) -> HeadPose {
+    let a = (f as f64).to_radians();
+    HeadPose {
+        r: [
+            [a.cos(), 0.0, a.sin()],
+            [0.0, 1.0, 0.0],
+            [-a.sin(), 0.0, a.cos()],
+        ],
+        t: [f as f64, 0.0, 0.0],
+    }
+}
+
+/// [`make_dataset_with`]; when `posed`, also a `template.glb` (the
+/// procedural head) and a head pose on every frame and test frame
+/// ([`pose_of_frame`]; the images do not move with it).
+pub fn make_dataset_full(
+    dir: &Path,
+    frames: usize,
+    n_lights: usize,
+    test: bool,
+    blendshapes: bool,
+    posed: bool,
+) -> PathBuf {
     let rig = rig(n_lights, 32, 24);
     let mut meta = DatasetMeta::new("synthetic");
     meta.backgrounds = Backgrounds::PerFrame;
     meta.provenance.origin = Some("trainer test head".into());
     let mut w = DatasetWriter::create(dir, &rig, meta).unwrap();
+    if posed {
+        w.write_template(&travatar_core::mesh::procedural::head(12, 17))
+            .unwrap();
+    }
     let scene = demo_head(8, 4, 0).unwrap();
     let wt = weights(n_lights);
     let render = |scale: [f32; 3], bg: f32, cam: &travatar_core::rig::Camera| {
@@ -126,7 +158,7 @@ pub fn make_dataset_with(
         )
         .unwrap();
         let plate = LinearImage::filled(cam.width, cam.height, 3, bg).unwrap();
-        (img, plate)
+        (img, plate, r.alpha)
     };
     let dot =
         |l: &[f32]| l.iter().zip(&wt).map(|(a, b)| a * b).sum::<f32>() / n_lights as f32 * 2.5;
@@ -139,11 +171,11 @@ pub fn make_dataset_with(
             time: f as f64 / 30.0,
             segment: "s".into(),
             light: l,
-            head_pose: None,
+            head_pose: posed.then(|| pose_of_frame(f)),
         })
         .unwrap();
         for cam in &rig.cameras {
-            let (img, plate) = render([s; 3], bg, cam);
+            let (img, plate, _) = render([s; 3], bg, cam);
             w.write_image(&cam.name, f as u64, &img).unwrap();
             w.write_background(&cam.name, f as u64, &plate).unwrap();
         }
@@ -185,13 +217,15 @@ pub fn make_dataset_with(
                     g: lg,
                     b: lb,
                 },
-                head_pose: None,
+                head_pose: posed.then(|| pose_of_frame(3 + t as usize)),
+                blendshapes: blendshapes.then(|| vec![0.25 + 0.5 * t as f32, 0.5, 0.3, 0.5]),
             })
             .unwrap();
             for cam in &rig.cameras {
-                let (img, plate) = render(scale, 0.05, cam);
+                let (img, plate, alpha) = render(scale, 0.05, cam);
                 w.write_test_image(&cam.name, t, &img).unwrap();
                 w.write_test_background(&cam.name, t, &plate).unwrap();
+                w.write_test_mask(&cam.name, t, &alpha).unwrap();
             }
         }
     }
