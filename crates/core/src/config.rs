@@ -67,8 +67,8 @@ pub struct LossWeights {
 
 impl LossWeights {
     /// The paper's weights: L1 1, VGG 0.1, GAN 0.005, Laplacian 0.01,
-    /// primitive R/t 10, volume 0.01, KLD 0.001; and 100 for the known-pose
-    /// term, which only datasets with head poses use.
+    /// primitive R/t 10, volume 0.01, KLD 0.001, and no known-pose term (the
+    /// paper trains without tracking).
     pub fn paper() -> Self {
         LossWeights {
             l1: 1.0,
@@ -78,7 +78,18 @@ impl LossWeights {
             prim_rt: 10.0,
             volume: 0.01,
             kld: 0.001,
+            pose: 0.0,
+        }
+    }
+
+    /// [`LossWeights::paper`] with the known-pose term at 100, which the
+    /// small and tiny presets use (the measured reason is on
+    /// [`LossWeights::pose`]); it only acts where the dataset records head
+    /// poses.
+    pub fn with_known_poses() -> Self {
+        LossWeights {
             pose: 100.0,
+            ..LossWeights::paper()
         }
     }
 }
@@ -217,7 +228,7 @@ impl AvatarConfig {
             background_res: [32, 32],
             appearance: AppearanceVariant::Ours,
             volradius_mm: 256.0,
-            loss: LossWeights::paper(),
+            loss: LossWeights::with_known_poses(),
             lr: 1e-3,
             rays_per_image: 4096,
             batch_size: 1,
@@ -246,7 +257,7 @@ impl AvatarConfig {
             background_res: [6, 8],
             appearance: AppearanceVariant::Ours,
             volradius_mm: 256.0,
-            loss: LossWeights::paper(),
+            loss: LossWeights::with_known_poses(),
             lr: 1e-4,
             rays_per_image: 64,
             batch_size: 2,
@@ -435,6 +446,11 @@ mod tests {
         assert_eq!(p.slab_size(), 1024);
         assert_eq!(p.decoder_channels(8), [256, 256, 128, 128, 64, 64, 32, 32]);
         assert_eq!(p.loss, LossWeights::paper());
+        // The paper trains without tracking; the small presets pull the
+        // encoder's pose to a dataset's known poses.
+        assert_eq!(p.loss.pose, 0.0);
+        assert_eq!(AvatarConfig::small().loss.pose, 100.0);
+        assert_eq!(AvatarConfig::tiny().loss.pose, 100.0);
         assert_eq!(p.lr, 1e-4);
         assert_eq!(AvatarConfig::small().prim_grid(), 32);
         assert_eq!(AvatarConfig::small().lr, 1e-3);

@@ -19,6 +19,7 @@ fn randn<const D: usize>(shape: [usize; D], device: &Device) -> Tensor<D> {
 
 fn inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
+        view_frame: ViewFrame::World,
         views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
         light: LightInput::Grey(Tensor::random(
             [b, cfg.n_lights],

@@ -70,6 +70,7 @@ fn main() {
     let image = LinearImage::filled(w, h, 3, 0.4).unwrap();
     let plate = LinearImage::filled(w, h, 3, 0.6).unwrap();
     let inputs = AvatarInputs {
+        view_frame: ViewFrame::World,
         views: Tensor::random(
             [1, 3, cfg.encoder_res, cfg.encoder_res],
             Distribution::Normal(0.0, 1.0),
@@ -99,6 +100,7 @@ fn main() {
             image: &image,
             background: Some(&plate),
             gain: 1.0,
+            focus: None,
         };
         let batch = sample_rays(
             &[sample],
@@ -106,6 +108,7 @@ fn main() {
                 rays_per_image: rays,
                 seed: it as u64,
                 jitter: true,
+                focus_fraction: 0.0,
             },
         )
         .unwrap();

@@ -5,9 +5,21 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
-use travatar_train::eval::{EvalOptions, evaluate};
+use travatar_train::eval::sheet::{SheetOptions, write_sheet};
+use travatar_train::eval::{EvalOptions, Subject, evaluate};
 use travatar_train::export::run::{ExportOptions, export_run};
 use travatar_train::expression::{ExpressionOptions, fit_expression};
+use travatar_train::model::ViewFrame;
+use travatar_train::run::{L1Rays, ScheduleKind};
+
+/// `fit --view-frame`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ViewFrameArg {
+    /// The head's frame.
+    Head,
+    /// World axes.
+    World,
+}
 use travatar_train::train::{FitOptions, Variant, fit};
 
 #[derive(Parser)]
@@ -50,6 +62,27 @@ enum Command {
         /// calibration and background learn (geometry frozen).
         #[arg(long, default_value_t = 300)]
         warmup: u64,
+        /// Learning-rate schedule of a new run: cosine from --lr to a tenth of it
+        /// over --iters, or constant (a resume keeps the run's).
+        #[arg(long, value_enum, default_value_t = ScheduleKind::Cosine)]
+        lr_schedule: ScheduleKind,
+        /// The iterations the cosine schedule spans (default: --iters); a run
+        /// fitted in parts that should equal one fit gives the final total.
+        #[arg(long)]
+        lr_decay_iters: Option<u64>,
+        /// Share of a new run's rays drawn where the head is (the image against
+        /// its plate, dilated; importance-weighted in L1); 0: uniform.
+        #[arg(long, default_value_t = travatar_train::run::sampling::DEFAULT_FOCUS_FRACTION)]
+        ray_focus: f32,
+        /// The rays a new run's L1 compares: the sampled rays and the VGG/GAN
+        /// patch's (all), or the sampled ones only.
+        #[arg(long, value_enum, default_value_t = L1Rays::All)]
+        l1_rays: L1Rays,
+        /// The frame of a new run's view direction for the appearance decoder:
+        /// the head's (as a package's view_dir, what the plugin gives) or
+        /// world axes (runs before this option).
+        #[arg(long, value_enum, default_value_t = ViewFrameArg::Head)]
+        view_frame: ViewFrameArg,
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
@@ -134,18 +167,55 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
-    /// Evaluates a run: prints JSON with mae, psnr, ssim per split (novel_view on
-    /// held-out cameras, train_view, relight under the test frames' environment maps).
+    /// Writes a contact sheet of held-out test frames at one camera: ground truth
+    /// beside each package's render, a row per environment map (sRGB PNG).
+    Sheet {
+        /// Dataset v1 folder with test frames.
+        #[arg(long)]
+        data: PathBuf,
+        /// A package to render (repeatable: one column each, in order).
+        #[arg(long = "package", required = true)]
+        packages: Vec<PathBuf>,
+        /// The camera (default: the front camera fit would choose).
+        #[arg(long)]
+        camera: Option<String>,
+        /// The first this many held-out expressions.
+        #[arg(long, default_value_t = 3)]
+        expressions: usize,
+        /// ONNX Runtime intra-op threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluates a run or an exported package: prints JSON with whole-image and
+    /// foreground mae, psnr, ssim per split (novel_view on held-out cameras,
+    /// train_view, relight under the test frames' environment maps).
+    #[command(group(clap::ArgGroup::new("subject").required(true).args(["run", "package"])))]
     Eval {
         /// Run folder written by `fit`.
         #[arg(long)]
-        run: PathBuf,
+        run: Option<PathBuf>,
+        /// An exported package (`.travatar`), decoded by ONNX Runtime
+        /// (ORT_DYLIB_PATH), driven by its expression.onnx from the dataset's
+        /// blendshape weights and placed by the dataset's head poses.
+        #[arg(long)]
+        package: Option<PathBuf>,
+        /// With --run: score the run as its exported package is scored (z from
+        /// the run's expression model, the dataset's head poses, no colour
+        /// calibration), to compare with `eval --package`.
+        #[arg(long, requires = "run")]
+        as_package: bool,
         /// Dataset v1 folder (the run's, or another capture of the same rig).
         #[arg(long)]
         data: PathBuf,
         /// At most this many frames for the view splits, spread over the capture.
         #[arg(long, default_value_t = 8)]
         max_frames: usize,
+        /// ONNX Runtime intra-op threads (--package).
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -163,6 +233,11 @@ fn run() -> anyhow::Result<i32> {
             lr,
             weights,
             warmup,
+            lr_schedule,
+            lr_decay_iters,
+            ray_focus,
+            l1_rays,
+            view_frame,
             resume,
             skip_non_finite,
             variant,
@@ -212,6 +287,14 @@ fn run() -> anyhow::Result<i32> {
                 lr,
                 weights,
                 warmup,
+                lr_schedule,
+                lr_decay_iters,
+                ray_focus,
+                l1_rays,
+                view_frame: match view_frame {
+                    ViewFrameArg::Head => ViewFrame::Head,
+                    ViewFrameArg::World => ViewFrame::World,
+                },
                 resume,
                 variant,
                 teacher,
@@ -252,17 +335,45 @@ fn run() -> anyhow::Result<i32> {
         }
         Command::Eval {
             run,
+            package,
+            as_package,
             data,
             max_frames,
+            threads,
             quiet,
         } => {
+            let subject = match (run, package) {
+                (Some(run), _) => Subject::Run { run, as_package },
+                (None, Some(p)) => Subject::Package(p),
+                (None, None) => anyhow::bail!("eval needs --run RUN or --package AVATAR.travatar"),
+            };
             let v = evaluate(&EvalOptions {
-                run,
+                subject,
                 data,
                 max_frames,
+                threads,
                 progress: !quiet,
             })?;
             println!("{}", serde_json::to_string_pretty(&v)?);
+            Ok(0)
+        }
+        Command::Sheet {
+            data,
+            packages,
+            camera,
+            expressions,
+            threads,
+            out,
+        } => {
+            let (w, h) = write_sheet(&SheetOptions {
+                data,
+                packages,
+                camera,
+                expressions,
+                threads,
+                out: out.clone(),
+            })?;
+            eprintln!("sheet {w}x{h} -> {}", out.display());
             Ok(0)
         }
         Command::Export {

@@ -3,8 +3,8 @@
 //! file, then rename) and no temporary file of the write is left behind.
 //! The failure is made in ways that hold for root too (the temporary file's
 //! name taken by a folder; a target that is a folder; a parent that is a
-//! file); a read-only run folder is tested where permissions apply (not as
-//! root, which ignores them).
+//! file); a read-only run folder is tested with permission bits, which
+//! root ignores: as root (CI) the fit runs as `nobody` through `setpriv`.
 
 mod common;
 
@@ -40,7 +40,19 @@ fn fit_broken_after_first_checkpoint(
     out: &Path,
     break_it: impl FnOnce(u32),
 ) -> String {
-    let mut child = bin()
+    fit_broken_with(None, data, out, break_it)
+}
+
+/// [`fit_broken_after_first_checkpoint`] through `command` (`None`: the
+/// test's binary as is).
+fn fit_broken_with(
+    command: Option<std::process::Command>,
+    data: &Path,
+    out: &Path,
+    break_it: impl FnOnce(u32),
+) -> String {
+    let mut child = command
+        .unwrap_or_else(bin)
         .env("RAYON_NUM_THREADS", "1")
         .args(fit_args(data, out, "100000"))
         .stderr(std::process::Stdio::piped())
@@ -107,25 +119,57 @@ fn a_checkpoint_that_cannot_be_written_fails_the_fit_and_keeps_the_previous_one(
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// `travatar-train` run as the unprivileged user `nobody` (where this test
+/// is root, as CI is, and permission bits do not hold for it): a copy of the
+/// binary in a world-readable folder, started through `setpriv`. `None`
+/// when not root, or when `setpriv` is missing.
+fn as_nobody() -> Option<Option<std::process::Command>> {
+    use std::os::unix::fs::PermissionsExt;
+    let probe = tmp("probe-ro");
+    std::fs::create_dir_all(&probe).unwrap();
+    std::fs::set_permissions(&probe, std::fs::Permissions::from_mode(0o555)).unwrap();
+    let root = std::fs::write(probe.join("x"), b"x").is_ok();
+    std::fs::set_permissions(&probe, std::fs::Permissions::from_mode(0o755)).unwrap();
+    std::fs::remove_dir_all(&probe).unwrap();
+    if !root {
+        return Some(None);
+    }
+    let dir = tmp("bin-nobody");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let exe = dir.join("travatar-train");
+    std::fs::copy(env!("CARGO_BIN_EXE_travatar-train"), &exe).unwrap();
+    std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let ok = std::process::Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&exe)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        return None;
+    }
+    let mut c = std::process::Command::new("setpriv");
+    c.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(exe);
+    Some(Some(c))
+}
+
 #[cfg(unix)]
 #[test]
 fn a_read_only_run_folder_fails_the_fit_and_keeps_the_previous_checkpoint() {
     use std::os::unix::fs::PermissionsExt;
     let mode = |p: &Path, m: u32| std::fs::set_permissions(p, std::fs::Permissions::from_mode(m));
-    // Permissions do not hold for root: find out before starting a fit.
-    let probe = tmp("probe-ro");
-    std::fs::create_dir_all(&probe).unwrap();
-    mode(&probe, 0o555).unwrap();
-    let writable = std::fs::write(probe.join("x"), b"x").is_ok();
-    mode(&probe, 0o755).unwrap();
-    std::fs::remove_dir_all(&probe).unwrap();
-    if writable {
-        eprintln!("skipped: a read-only folder is writable here (root)");
+    // Permission bits do not hold for root: as root the fit runs as nobody.
+    let Some(command) = as_nobody() else {
+        eprintln!("note: skipped: root, and `setpriv` cannot run the fit as nobody here");
         return;
-    }
+    };
     let data = make_dataset(&tmp("data-ro"), 2, common::N_LIGHTS, false);
     let out = tmp("run-ro");
-    let stderr = fit_broken_after_first_checkpoint(&data, &out, |_| mode(&out, 0o555).unwrap());
+    std::fs::create_dir_all(&out).unwrap();
+    mode(&out, 0o777).unwrap();
+    let stderr = fit_broken_with(command, &data, &out, |_| mode(&out, 0o555).unwrap());
     mode(&out, 0o755).unwrap();
     let path = out.join("checkpoint.bin");
     assert!(stderr.contains(&path.display().to_string()), "{stderr}");

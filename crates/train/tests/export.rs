@@ -421,7 +421,10 @@ fn package_round_trip_with_expression_model() {
     assert_eq!(m.lights.count, f.config.n_lights);
     assert!(m.provenance.exporter.starts_with("travatar-train "));
     assert_eq!(m.provenance.exported_at.len(), 20);
-    assert_eq!(back.template_mesh().unwrap().n_vertices(), f.config.n_mesh);
+    assert_eq!(
+        back.template_mesh(&path).unwrap().n_vertices(),
+        f.config.n_mesh
+    );
 
     // The ONNX graphs declare exactly the manifest's tensors.
     for (bytes, file) in [

@@ -106,8 +106,16 @@ fn a_resumed_run_equals_the_uninterrupted_one() {
     let data = make_dataset(&tmp("data-r"), 3, common::N_LIGHTS, false);
     let whole = tmp("run-whole");
     let parts = tmp("run-parts");
-    // Patches of 8 px switch the GAN term and its discriminator on.
-    let common_args = ["--patch", "8", "--preview-every", "0"];
+    // Patches of 8 px switch the GAN term and its discriminator on; both
+    // runs' learning rates decay over the same 16 iterations.
+    let common_args = [
+        "--patch",
+        "8",
+        "--preview-every",
+        "0",
+        "--lr-decay-iters",
+        "16",
+    ];
     fit(&data, &whole, 16, &common_args);
     fit(&data, &parts, 7, &common_args);
     let mut args = common_args.to_vec();

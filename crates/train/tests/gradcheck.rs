@@ -48,6 +48,7 @@ fn fixture(cfg: &AvatarConfig, b: usize, device: &Device) -> Fixture {
     let size = [cfg.image_height, cfg.image_width];
     Fixture {
         inputs: AvatarInputs {
+            view_frame: ViewFrame::World,
             views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
             light: LightInput::Grey(Tensor::random(
                 [b, cfg.n_lights],

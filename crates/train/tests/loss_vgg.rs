@@ -173,3 +173,20 @@ fn loss_is_zero_for_identical_positive_otherwise_and_differentiable() {
     let r = VggLoss::new(Vgg16::random(&d), &VggLossConfig::new());
     assert!(scalar(r.forward(pred, target)) > 0.0);
 }
+
+#[test]
+fn srgb_encoding_matches_the_core_and_is_differentiable() {
+    use travatar_core::scene::linear_to_srgb;
+    use travatar_train::loss::vgg::srgb_encode;
+    let d = device();
+    let xs = [0.0f32, 0.001, 0.0031308, 0.01, 0.18, 0.5, 1.0, 1.5];
+    let got = values(srgb_encode(Tensor::<1>::from_floats(xs, &d)));
+    for (x, g) in xs.iter().zip(&got) {
+        let want = linear_to_srgb(x.clamp(0.0, 1.0));
+        assert!((g - want).abs() < 1e-5, "srgb({x}) = {g}, core says {want}");
+    }
+    let t = Tensor::<1, burn::tensor::Float>::from_floats([0.0f32, 0.002, 0.2], &d).require_grad();
+    let g = srgb_encode(t.clone()).sum().backward();
+    let grad = values(t.grad(&g).unwrap());
+    assert!(grad.iter().all(|v| v.is_finite() && *v > 0.0), "{grad:?}");
+}

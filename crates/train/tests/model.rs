@@ -35,6 +35,7 @@ fn rel_err(a: &[f32], b: &[f32]) -> f64 {
 
 fn inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
+        view_frame: ViewFrame::World,
         views: randn([b, 3, cfg.encoder_res, cfg.encoder_res], device),
         light: LightInput::Grey(Tensor::random(
             [b, cfg.n_lights],
@@ -401,4 +402,44 @@ fn model_config_rejects_bad_values() {
     let s = serde_json::to_string(&cfg).unwrap();
     let back: AvatarModelConfig = serde_json::from_str(&s).unwrap();
     assert_eq!(back.appearance.n_lights, cfg.appearance.n_lights);
+}
+
+#[test]
+fn a_head_frame_view_is_the_world_view_turned_by_the_encoders_rotation() {
+    let device = device();
+    let cfg = AvatarConfig::tiny();
+    let model = AvatarModelConfig::from_avatar(&cfg, 1)
+        .unwrap()
+        .init(&device);
+    let x = AvatarInputs {
+        eps: None,
+        ..inputs(&cfg, 2, &device)
+    };
+    let head = model.forward(AvatarInputs {
+        view_frame: ViewFrame::Head,
+        ..x.clone()
+    });
+    // R^T d per item, by hand, then given as a world-axes direction.
+    let r = values(head.motion.rotation.clone());
+    let d = values(x.view_dir.clone());
+    let mut turned = Vec::new();
+    for b in 0..2 {
+        for j in 0..3 {
+            turned.push(
+                (0..3)
+                    .map(|i| r[9 * b + 3 * i + j] * d[3 * b + i])
+                    .sum::<f32>(),
+            );
+        }
+    }
+    let world = model.forward(AvatarInputs {
+        view_frame: ViewFrame::World,
+        view_dir: Tensor::from_data(TensorData::new(turned, [2, 3]), &device),
+        ..x.clone()
+    });
+    let (a, b) = (values(head.rgb), values(world.rgb));
+    assert!(rel_err(&a, &b) < 1e-5, "{}", rel_err(&a, &b));
+    // The encoder's rotation is not the identity, so the frame matters.
+    let plain = model.forward(x);
+    assert!(rel_err(&values(plain.rgb), &b) > 1e-4);
 }

@@ -628,6 +628,7 @@ fn ray_sampling_is_stratified_reproducible_and_gathers_colours() {
             image: &img,
             background: Some(&plate),
             gain: 1.0,
+            focus: None,
         },
         ImageSample {
             camera: &mono,
@@ -635,12 +636,14 @@ fn ray_sampling_is_stratified_reproducible_and_gathers_colours() {
             image: &grey,
             background: Some(&plate),
             gain: 2.0,
+            focus: None,
         },
     ];
     let opts = SampleOptions {
         rays_per_image: 48,
         seed: 9,
         jitter: false,
+        focus_fraction: 0.0,
     };
     let a = sample_rays(&images, &opts).unwrap();
     assert_eq!(a, sample_rays(&images, &opts).unwrap(), "not reproducible");
@@ -671,6 +674,7 @@ fn ray_sampling_is_stratified_reproducible_and_gathers_colours() {
         &images[..1],
         &SampleOptions {
             jitter: true,
+            focus_fraction: 0.0,
             ..opts
         },
     )
@@ -746,6 +750,7 @@ fn tiny_setup(
 
 fn tiny_inputs(cfg: &AvatarConfig, b: usize, device: &Device) -> AvatarInputs {
     AvatarInputs {
+        view_frame: ViewFrame::World,
         views: Tensor::random(
             [b, 3, cfg.encoder_res, cfg.encoder_res],
             Distribution::Normal(0.0, 1.0),
@@ -827,6 +832,7 @@ fn a_tiny_model_fits_a_target_through_render_batch() {
             image: &target,
             background: Some(&plate),
             gain: 1.0,
+            focus: None,
         };
         let rays = sample_rays(
             &[sample],
@@ -834,6 +840,7 @@ fn a_tiny_model_fits_a_target_through_render_batch() {
                 rays_per_image: 256,
                 seed: 1,
                 jitter: false,
+                focus_fraction: 0.0,
             },
         )
         .unwrap();
@@ -876,4 +883,118 @@ fn a_tiny_model_fits_a_target_through_render_batch() {
         last < 0.7 * first,
         "L1 did not fall: {first} -> {last} ({losses:?})"
     );
+}
+
+#[test]
+fn focused_rays_land_mostly_on_the_head_and_their_weights_keep_the_mean() {
+    let (w, h) = (40u32, 30u32);
+    let cam = test_camera(w, h);
+    // The head: a 10 x 12 block (10 % of the image), brighter than the wall.
+    let n = (w * h) as usize;
+    let mask: Vec<bool> = (0..n)
+        .map(|p| {
+            let (x, y) = (p % w as usize, p / w as usize);
+            (10..20).contains(&x) && (8..20).contains(&y)
+        })
+        .collect();
+    let img = LinearImage::new(
+        w,
+        h,
+        1,
+        (0..n)
+            .map(|p| {
+                if mask[p] {
+                    0.9
+                } else {
+                    0.1 + 0.001 * (p % 7) as f32
+                }
+            })
+            .collect(),
+    )
+    .unwrap();
+    let truth = img.data.iter().sum::<f32>() as f64 / n as f64;
+    let sample = ImageSample {
+        camera: &cam,
+        camera_index: 0,
+        image: &img,
+        background: None,
+        gain: 1.0,
+        focus: Some(&mask),
+    };
+    let mut inside = 0usize;
+    let mut estimate = 0f64;
+    let mut unweighted = 0f64;
+    let seeds = 400;
+    for seed in 0..seeds {
+        let b = sample_rays(
+            &[sample],
+            &SampleOptions {
+                rays_per_image: 50,
+                seed,
+                jitter: false,
+                focus_fraction: 0.8,
+            },
+        )
+        .unwrap();
+        inside += b.pixels[0]
+            .iter()
+            .filter(|[i, j]| mask[(*j * w + *i) as usize])
+            .count();
+        let (num, den) = b
+            .weight
+            .iter()
+            .enumerate()
+            .fold((0f64, 0f64), |(a, d), (k, &wt)| {
+                (a + (wt * b.target[3 * k]) as f64, d + wt as f64)
+            });
+        estimate += num / den;
+        unweighted += (0..50).map(|k| b.target[3 * k] as f64).sum::<f64>() / 50.0;
+    }
+    let share = inside as f64 / (50 * seeds) as f64;
+    // 40 of 50 rays are drawn on the head; of the 10 others, about 10 %
+    // land there too.
+    assert!((share - 0.82).abs() < 0.01, "share on the head {share}");
+    let mean = estimate / seeds as f64;
+    assert!(
+        (mean - truth).abs() < 0.01 * truth,
+        "weighted mean {mean} vs the image's {truth}"
+    );
+    // Unweighted, the head dominates the mean.
+    let plain_mean = unweighted / seeds as f64;
+    assert!(
+        plain_mean > 2.0 * truth,
+        "unweighted {plain_mean} vs {truth}"
+    );
+
+    // Without a mask every weight is 1; a mask of the wrong size is refused.
+    let plain = sample_rays(
+        &[ImageSample {
+            focus: None,
+            ..sample
+        }],
+        &SampleOptions {
+            rays_per_image: 50,
+            seed: 1,
+            jitter: false,
+            focus_fraction: 0.8,
+        },
+    )
+    .unwrap();
+    assert!(plain.weight.iter().all(|w| *w == 1.0));
+    let short = vec![true; 10];
+    let e = sample_rays(
+        &[ImageSample {
+            focus: Some(&short),
+            ..sample
+        }],
+        &SampleOptions {
+            rays_per_image: 50,
+            seed: 1,
+            jitter: false,
+            focus_fraction: 0.8,
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("focus mask"), "{e}");
 }

@@ -60,8 +60,8 @@ pub struct LossSet {
     /// (`None`: no clipping).
     pub clip_max: Option<f32>,
     /// L1 is measured on colours times this: the paper's (MVP's) weights are
-    /// for errors in 0..255 image units, so a run sets it to `255 x` the
-    /// dataset's mean camera gain (linear radiance -> stored 0..255 units).
+    /// for errors in 0..255 image units, and the rays are in a camera's
+    /// recorded units (`[0, 1]`), so a run sets it to 255.
     pub image_scale: f32,
     /// The perceptual loss (`None` when no weight file was given).
     pub vgg: Option<VggLoss>,

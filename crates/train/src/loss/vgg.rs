@@ -3,8 +3,13 @@
 //! The feature extractor is torchvision's `vgg16().features` up to `relu4_3`
 //! (13 conv 3x3 + ReLU layers, max-pooling 2x2 between the blocks), with
 //! ImageNet's input normalisation `(x - mean) / std`, `mean = (0.485, 0.456,
-//! 0.406)`, `std = (0.229, 0.224, 0.225)` on linear values in `[0, 1]`. The
-//! loss compares the activations after `relu1_2, relu2_2, relu3_3, relu4_3`:
+//! 0.406)`, `std = (0.229, 0.224, 0.225)`. ImageNet's images, whose
+//! statistics those are and on which the network learned, are sRGB-encoded,
+//! so the loss first encodes the linear patches with sRGB's transfer
+//! function ([`srgb_encode`]): the network sees display-referred values, as
+//! it did in training, and dark regions (hair, eyes) weigh as they look
+//! rather than as their linear radiance. The loss compares the activations
+//! after `relu1_2, relu2_2, relu3_3, relu4_3`:
 //!
 //! `L_VGG = sum_l w_l mean |phi_l(pred) - phi_l(target)|`
 //!
@@ -32,6 +37,21 @@ use burn::tensor::activation::relu;
 use travatar_core::{Error, Result};
 
 use crate::io::{TensorEntry, read_tensor_file};
+
+/// sRGB's transfer function (IEC 61966-2-1) on linear values clamped to
+/// `[0, 1]`: `12.92 x` up to 0.0031308, `1.055 x^(1/2.4) - 0.055` above;
+/// differentiable (the power's argument is kept off 0).
+pub fn srgb_encode<const D: usize>(linear: Tensor<D>) -> Tensor<D> {
+    let x = linear.clamp(0.0, 1.0);
+    let low = x.clone().mul_scalar(12.92);
+    let high = x
+        .clone()
+        .clamp_min(0.0031308)
+        .powf_scalar(1.0 / 2.4)
+        .mul_scalar(1.055)
+        .add_scalar(-0.055);
+    low.mask_where(x.greater_elem(0.0031308), high)
+}
 
 /// The convolutions of VGG-16 up to `relu4_3`: `(torchvision index in
 /// features, c_in, c_out)`.
@@ -231,15 +251,16 @@ impl VggLoss {
         }
     }
 
-    /// `L_VGG(pred, target)` of patches `[B, 3, H, W]`, a scalar `[1]`.
+    /// `L_VGG(pred, target)` of linear patches `[B, 3, H, W]` (values in
+    /// `[0, 1]`, sRGB-encoded before the network), a scalar `[1]`.
     pub fn forward(&self, pred: Tensor<4>, target: Tensor<4>) -> Tensor<1> {
         assert_eq!(
             pred.dims(),
             target.dims(),
             "VGG loss: prediction and target patches differ in shape"
         );
-        let fp = self.net.features(pred);
-        let ft = self.net.features(target.detach());
+        let fp = self.net.features(srgb_encode(pred));
+        let ft = self.net.features(srgb_encode(target.detach()));
         let mut total: Option<Tensor<1>> = None;
         for ((p, t), &w) in fp.into_iter().zip(ft).zip(&self.layer_weights) {
             if w == 0.0 {

@@ -148,6 +148,20 @@ pub enum LightInput {
     Rgb(Tensor<3>),
 }
 
+/// The frame [`AvatarInputs::view_dir`] is given in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ViewFrame {
+    /// Model axes (world axes): the direction reaches the appearance
+    /// decoder as given (runs written before view frames existed).
+    #[default]
+    World,
+    /// The direction is given in model axes and turned into the head's frame
+    /// by the encoder's rotation (`d_head = R^T d`) before the appearance
+    /// decoder, as a package's `view_dir` is (docs/package.md).
+    Head,
+}
+
 /// Inputs of [`AvatarModel::forward`].
 #[derive(Debug, Clone)]
 pub struct AvatarInputs {
@@ -155,8 +169,11 @@ pub struct AvatarInputs {
     pub views: Tensor<4>,
     /// The light.
     pub light: LightInput,
-    /// Unit view direction `[B, 3]` in model space.
+    /// Unit view direction `[B, 3]` in model axes (from the model origin
+    /// towards the camera).
     pub view_dir: Tensor<2>,
+    /// What the appearance decoder sees of `view_dir`.
+    pub view_frame: ViewFrame,
     /// Standard normal noise `[B, z_dim]` for the reparameterisation
     /// (training); `None` uses `z = mu` (inference).
     pub eps: Option<Tensor<2>>,
@@ -214,7 +231,19 @@ impl AvatarModel {
             motion.rotation.clone(),
             motion.translation.clone(),
         );
-        let (transforms, opacity, rgb) = self.decode(z.clone(), inputs.light, inputs.view_dir);
+        let view_dir = match inputs.view_frame {
+            ViewFrame::World => inputs.view_dir,
+            ViewFrame::Head => {
+                // Row vectors: (R^T d)^T = d^T R.
+                let [b, _] = inputs.view_dir.dims();
+                inputs
+                    .view_dir
+                    .reshape([b, 1, 3])
+                    .matmul(motion.rotation.clone())
+                    .reshape([b, 3])
+            }
+        };
+        let (transforms, opacity, rgb) = self.decode(z.clone(), inputs.light, view_dir);
         AvatarOutputs {
             vertices,
             motion,

@@ -14,6 +14,15 @@
 //! either way. The draws come from one ChaCha8 stream seeded with `seed`,
 //! image after image, so a batch is reproducible.
 //!
+//! With a focus mask (where the head is: the image against its plate,
+//! dilated), [`SampleOptions::focus_fraction`] of an image's rays are drawn
+//! among the mask's pixels (stratified over them in raster order) and the
+//! rest stratified over the whole image as above. Each ray then carries the
+//! importance weight that keeps the weighted mean an unbiased estimate of
+//! the image's mean: `(1/N) / q(x)` with `q(x) = f 1_M(x) / |M| + (1 - f) /
+//! N` (`N` pixels, mask `M`, fraction `f`); without a mask (or an empty
+//! one) every weight is 1.
+//!
 //! Grey images (1 channel; monochrome cameras) are gathered as three equal
 //! channels.
 
@@ -40,6 +49,9 @@ pub struct ImageSample<'a> {
     /// The camera's gain: `x * gain` is the sensor's normalised value, which
     /// saturates at 1 ([`travatar_core::imageio`]).
     pub gain: f32,
+    /// Where the head is (`width * height`, row major), to draw most rays
+    /// from; `None`: uniform.
+    pub focus: Option<&'a [bool]>,
 }
 
 /// The sampled rays of a batch of `B` images, `R` per image.
@@ -64,6 +76,8 @@ pub struct RayBatch {
     pub mono: Vec<bool>,
     /// Each image's camera gain.
     pub gain: Vec<f32>,
+    /// Importance weight of each ray `[B][R]` flattened (module docs).
+    pub weight: Vec<f32>,
 }
 
 impl RayBatch {
@@ -82,6 +96,8 @@ pub struct SampleOptions {
     pub seed: u64,
     /// Jitter the ray within its pixel.
     pub jitter: bool,
+    /// The share of an image's rays drawn inside its focus mask (0: none).
+    pub focus_fraction: f32,
 }
 
 /// The strata: `(gx, gy)` cells, or `None` for raster runs.
@@ -155,6 +171,7 @@ pub fn sample_rays(images: &[ImageSample], opts: &SampleOptions) -> Result<RayBa
         cameras: Vec::with_capacity(images.len()),
         mono: Vec::with_capacity(images.len()),
         gain: Vec::with_capacity(images.len()),
+        weight: Vec::with_capacity(images.len() * r),
     };
     for (b, s) in images.iter().enumerate() {
         let (w, h) = (s.camera.width as usize, s.camera.height as usize);
@@ -181,11 +198,56 @@ pub fn sample_rays(images: &[ImageSample], opts: &SampleOptions) -> Result<RayBa
                 w * h
             )));
         }
-        let g = grid(r, w, h);
+        let focus: Vec<u32> = match s.focus {
+            Some(m) if m.len() == w * h => m
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| **v)
+                .map(|(i, _)| i as u32)
+                .collect(),
+            Some(m) => {
+                return Err(Error::invalid(format!(
+                    "ray sampling: focus mask {b} has {} pixels, camera {name:?} has {}",
+                    m.len(),
+                    w * h
+                )));
+            }
+            None => Vec::new(),
+        };
+        let f = opts.focus_fraction.clamp(0.0, 1.0);
+        let n_in = if focus.is_empty() {
+            0
+        } else {
+            ((f * r as f32).round() as usize)
+                .min(r - 1)
+                .min(focus.len())
+        };
+        let (w_in, w_out) = if n_in == 0 {
+            (1.0, 1.0)
+        } else {
+            let f = n_in as f64 / r as f64;
+            let (n, m) = ((w * h) as f64, focus.len() as f64);
+            (
+                (1.0 / (f * n / m + (1.0 - f))) as f32,
+                (1.0 / (1.0 - f)) as f32,
+            )
+        };
+        let r_out = r - n_in;
+        let g = grid(r_out, w, h);
         let mut rays = Vec::with_capacity(r);
         let mut pixels = Vec::with_capacity(r);
+        let in_focus = |px: [u32; 2]| {
+            s.focus
+                .is_some_and(|m| n_in > 0 && m[px[1] as usize * w + px[0] as usize])
+        };
         for k in 0..r {
-            let px = draw(&mut rng, k, r, w, h, g);
+            let px = if k < n_in {
+                let n = focus.len();
+                let p = focus[rng.random_range(k * n / n_in..(k + 1) * n / n_in)] as usize;
+                [(p % w) as u32, (p / w) as u32]
+            } else {
+                draw(&mut rng, k - n_in, r_out, w, h, g)
+            };
             let (mut u, mut v) = (px[0] as f64, px[1] as f64);
             if opts.jitter {
                 u += rng.random::<f64>() - 0.5;
@@ -196,6 +258,7 @@ pub fn sample_rays(images: &[ImageSample], opts: &SampleOptions) -> Result<RayBa
             if let (Some(bg), Some(out)) = (s.background, batch.background.as_mut()) {
                 gather(bg, px, out);
             }
+            batch.weight.push(if in_focus(px) { w_in } else { w_out });
             pixels.push(px);
         }
         batch.rays.push(rays);
@@ -229,6 +292,7 @@ pub fn bare_rays(rays: Vec<Vec<Ray>>, cameras: Vec<usize>) -> RayBatch {
         background: None,
         mono: vec![false; b],
         gain: vec![1.0; b],
+        weight: vec![1.0; b * r],
         rays,
         cameras,
     }

@@ -19,6 +19,8 @@
 
 pub mod fitted;
 pub mod lock;
+pub mod sampling;
+pub mod schedule;
 pub mod two_stage;
 
 use std::path::{Path, PathBuf};
@@ -27,9 +29,12 @@ use serde::{Deserialize, Serialize};
 use travatar_core::config::AvatarConfig;
 
 use crate::checkpoint::DatasetFingerprint;
+use crate::model::ViewFrame;
 
 pub use fitted::{FittedRun, load_checkpoint, open_fitted};
 pub use lock::RunLock;
+pub use sampling::{L1Rays, RaySampling};
+pub use schedule::{LrSchedule, ScheduleKind};
 pub use two_stage::TwoStage;
 
 /// File names inside a run folder.
@@ -158,6 +163,17 @@ pub struct RunInfo {
     /// The second stage's teacher and environments (`nl-ts` runs only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub two_stage: Option<TwoStage>,
+    /// The learning-rate schedule (absent in runs written before schedules:
+    /// constant).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
+    /// Ray sampling (absent in runs written before it: uniform rays).
+    #[serde(default)]
+    pub sampling: RaySampling,
+    /// The frame of the appearance decoder's view direction (absent in runs
+    /// written before it: world axes; new runs: the head's frame).
+    #[serde(default)]
+    pub view_frame: ViewFrame,
 }
 
 /// Current version of run.json.

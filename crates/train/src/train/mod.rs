@@ -46,7 +46,7 @@ use travatar_core::dataset::Dataset;
 
 use crate::checkpoint::Checkpoint;
 use crate::model::AvatarModel;
-use crate::run::files;
+use crate::run::{L1Rays, ScheduleKind, files};
 
 pub use objective::{Objective, StepLog};
 pub use state::{RunState, make_checkpoint, new_run, resume_run};
@@ -77,6 +77,16 @@ pub struct FitOptions {
     /// is noise, which Adam turns into lr-sized steps that move the head off
     /// the subject and make it transparent (measured on the small preset).
     pub warmup: u64,
+    /// The learning-rate schedule of a new run (a resume keeps the run's).
+    pub lr_schedule: ScheduleKind,
+    /// The iterations a new run's cosine schedule spans (`None`: `iters`).
+    pub lr_decay_iters: Option<u64>,
+    /// The share of a new run's rays drawn on the head (0: uniform).
+    pub ray_focus: f32,
+    /// The rays a new run's L1 compares.
+    pub l1_rays: L1Rays,
+    /// The frame of a new run's view direction.
+    pub view_frame: crate::model::ViewFrame,
     /// Continue the run in `out`.
     pub resume: bool,
     /// `nl-ts` only: the first-stage run (variant `ours`) whose renders
@@ -266,7 +276,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             GradientsParams::from_grads(loss.backward(), &model)
         };
         let before = (model.clone(), optim.clone());
-        model = optim.step(lr, model, grads);
+        model = optim.step(info.lr_schedule.lr(lr, it), model, grads);
         if let Err(e) = objective::check_parameters(&model) {
             if opts.skip_non_finite {
                 (model, optim) = before;

@@ -19,6 +19,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
+use travatar_core::dataset::mask::plate_difference_mask;
 use travatar_core::dataset::{Backgrounds, Dataset};
 use travatar_core::imageio::LinearImage;
 use travatar_core::mesh::Mesh;
@@ -37,11 +38,11 @@ use crate::loss::{
     lighting_consistency, mask_weights, primitive_face_weight, total_loss,
 };
 use crate::model::AvatarOutputs;
-use crate::model::{AvatarInputs, AvatarModel, LightInput};
+use crate::model::{AvatarInputs, AvatarModel, LightInput, ViewFrame};
 use crate::render::{
     ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays,
 };
-use crate::run::RunInfo;
+use crate::run::{RaySampling, RunInfo};
 
 /// The logged values of one step, in [`Objective::names`] order.
 #[derive(Clone, Debug)]
@@ -89,6 +90,13 @@ pub struct Objective {
     poses: Option<Vec<[f32; 12]>>,
     /// The `nl-lcl` variant's lighting-consistency term is on.
     lcl: bool,
+    /// How rays are drawn (run.json).
+    sampling: RaySampling,
+    /// The frame of the view direction (run.json).
+    view_frame: ViewFrame,
+    /// Raw radiance to the recorded 0..255 units (255 x the training
+    /// cameras' mean gain), for the lighting-consistency term.
+    radiance_scale: f32,
     /// The `nl-ts` variant's first stage: targets and lights come from it.
     teacher: Option<Teacher>,
     encoder: [String; 3],
@@ -153,22 +161,25 @@ impl Objective {
             }
             None => None,
         };
-        // Linear radiance is stored as 65535 x gain x value: L1 in the
-        // paper's 0..255 units is 255 x gain x the radiance error, and
-        // rendered values are clipped at the largest storable radiance.
+        // The rendered rays and their targets are already in each camera's
+        // recorded units (`form_image` and `normalise_target` multiply by
+        // the camera's gain and clamp to [0, 1], the paper's truncation), so
+        // L1 in the paper's 0..255 units is 255 x their difference. The
+        // lighting-consistency term compares raw radiance: 255 x the mean
+        // gain brings it to the same units.
         let gains: Vec<f32> = info
             .train_cameras
             .iter()
             .map(|n| ds.manifest().gain_of(n))
             .collect();
         let mean_gain = gains.iter().sum::<f32>() / gains.len().max(1) as f32;
-        let min_gain = gains.iter().copied().fold(f32::INFINITY, f32::min);
+        let radiance_scale = 255.0 * mean_gain;
         let set = LossSet {
             vgg,
             laplacian,
             prim_weight,
-            clip_max: Some(1.0 / min_gain.max(1e-6)),
-            image_scale: 255.0 * mean_gain,
+            clip_max: Some(1.0),
+            image_scale: 255.0,
             ..LossSet::default()
         };
         let patch = opts.patch;
@@ -232,6 +243,9 @@ impl Objective {
                 .collect(),
             poses,
             lcl,
+            sampling: info.sampling,
+            view_frame: info.view_frame,
+            radiance_scale,
             teacher: None,
             encoder: info.encoder_cameras.clone(),
             res: c.encoder_res,
@@ -300,11 +314,21 @@ impl Objective {
             };
             imgs.push((img, bg));
         }
+        let focus: Vec<Option<Vec<bool>>> = imgs
+            .iter()
+            .map(|(img, bg)| match bg {
+                Some(bg) if self.sampling.focus_fraction > 0.0 => {
+                    plate_difference_mask(img, bg).map(Some)
+                }
+                _ => Ok(None),
+            })
+            .collect::<travatar_core::Result<_>>()?;
         let samples: Vec<ImageSample> = batch
             .items
             .iter()
             .zip(&imgs)
-            .map(|(it, (img, bg))| {
+            .zip(&focus)
+            .map(|((it, (img, bg)), focus)| {
                 let cam = &ds.rig().cameras[it.camera];
                 ImageSample {
                     camera: cam,
@@ -312,6 +336,7 @@ impl Objective {
                     image: img,
                     background: bg.as_deref(),
                     gain: ds.manifest().gain_of(&cam.name),
+                    focus: focus.as_deref(),
                 }
             })
             .collect();
@@ -321,12 +346,14 @@ impl Objective {
                 rays_per_image: self.rays,
                 seed: batch.ray_seed,
                 jitter: false,
+                focus_fraction: self.sampling.focus_fraction,
             },
         )?;
         if self.patch > 0 {
             let p = self.patch;
             let mut target = Vec::new();
             let mut bgv = Vec::new();
+            let mut weight = Vec::new();
             let r = self.rays;
             for (b, (it, s)) in batch.items.iter().zip(&samples).enumerate() {
                 let (w, h) = (s.camera.width as usize, s.camera.height as usize);
@@ -342,6 +369,8 @@ impl Objective {
                 };
                 let old_t = &rb.target[b * r * 3..(b + 1) * r * 3];
                 target.extend_from_slice(old_t);
+                weight.extend_from_slice(&rb.weight[b * r..(b + 1) * r]);
+                weight.extend(std::iter::repeat_n(1.0, p * p));
                 if let Some(bg) = &rb.background {
                     bgv.extend_from_slice(&bg[b * r * 3..(b + 1) * r * 3]);
                 }
@@ -367,6 +396,7 @@ impl Objective {
                 }
             }
             rb.target = target;
+            rb.weight = weight;
             if rb.background.is_some() {
                 rb.background = Some(bgv);
             }
@@ -410,6 +440,7 @@ impl Objective {
         let views = Tensor::<4>::from_data(TensorData::new(views, [b, 3, res, res]), &device);
         let step_inputs = (light.clone(), dirs.clone());
         let out = model.forward(AvatarInputs {
+            view_frame: self.view_frame,
             views: views.clone(),
             light: LightInput::Grey(light),
             view_dir: dirs,
@@ -428,8 +459,31 @@ impl Objective {
         }
         let rendered = render_batch(model, &out, &self.layout, &rays, &self.render);
         let r = self.rays;
-        let pred = rendered.color.clone().narrow(1, 0, r).reshape([b * r, 3]);
-        let target = rendered.target.clone().narrow(1, 0, r).reshape([b * r, 3]);
+        // L1's rays: the sampled ones, and the patch's when the run counts
+        // them, each with its importance weight (1 for patch rays).
+        let r_l1 = if self.sampling.patches_in_l1 {
+            rays.rays_per_image
+        } else {
+            r
+        };
+        let pred = rendered
+            .color
+            .clone()
+            .narrow(1, 0, r_l1)
+            .reshape([b * r_l1, 3]);
+        let target = rendered
+            .target
+            .clone()
+            .narrow(1, 0, r_l1)
+            .reshape([b * r_l1, 3]);
+        let weights: Vec<f32> = (0..b)
+            .flat_map(|i| {
+                let row = rays.rays_per_image;
+                rays.weight[i * row..i * row + r_l1].iter().copied()
+            })
+            .collect();
+        let ray_weight = (self.sampling.focus_fraction > 0.0)
+            .then(|| Tensor::<1>::from_data(TensorData::new(weights, [b * r_l1]), &device));
         let patches = (self.patch > 0).then(|| {
             let p = self.patch;
             let img = |t: Tensor<3>| {
@@ -455,7 +509,7 @@ impl Objective {
                     pred,
                     target,
                     mono: None,
-                    weight: None,
+                    weight: ray_weight,
                 }),
                 patches,
             },
@@ -488,7 +542,7 @@ impl Objective {
                 lights,
                 views,
                 mask,
-                self.set.image_scale,
+                self.radiance_scale,
             );
             let v = l.clone().into_scalar::<f32>();
             total = total + l.mul_scalar(LCL_WEIGHT);

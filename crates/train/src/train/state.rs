@@ -17,7 +17,8 @@ use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
 use crate::run::{
-    RUN_VERSION, RunInfo, RunLock, TwoStage, files, load_checkpoint, remove_stale_temp_files,
+    LrSchedule, RUN_VERSION, RaySampling, RunInfo, RunLock, ScheduleKind, TwoStage, files,
+    load_checkpoint, remove_stale_temp_files,
 };
 
 fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarConfig> {
@@ -167,6 +168,12 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         );
     }
     let preset = AvatarConfig::preset(&opts.preset)?;
+    if !(0.0..1.0).contains(&opts.ray_focus) {
+        bail!(
+            "--ray-focus {} is not a share in [0, 1) (0.8: four rays in five on the head)",
+            opts.ray_focus
+        );
+    }
     let (mesh, source) = init::template_mesh(ds, preset.n_mesh)?;
     let mut config = avatar_for(opts, ds, mesh.n_vertices())?;
     let all: Vec<String> = ds.rig().cameras.iter().map(|c| c.name.clone()).collect();
@@ -198,6 +205,12 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         template: placed.fit.clone(),
         created_by: CREATED_BY.into(),
         two_stage: None,
+        lr_schedule: match opts.lr_schedule {
+            ScheduleKind::Constant => LrSchedule::Constant,
+            ScheduleKind::Cosine => LrSchedule::cosine(opts.lr_decay_iters.unwrap_or(opts.iters)),
+        },
+        sampling: RaySampling::new(opts.ray_focus, opts.l1_rays),
+        view_frame: opts.view_frame,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;

@@ -26,7 +26,7 @@ use travatar_core::primitives::PrimitiveLayout;
 use super::Variant;
 use crate::checkpoint::Checkpoint;
 use crate::data;
-use crate::model::{AvatarInputs, AvatarModel, LightInput};
+use crate::model::{AvatarInputs, AvatarModel, LightInput, ViewFrame};
 use crate::render::{LayoutTensors, RayBatch, RenderOptions, render_batch};
 use crate::run::{RunInfo, TwoStage, files, load_checkpoint};
 
@@ -44,6 +44,7 @@ pub struct Teacher {
     model: AvatarModel,
     layout: LayoutTensors,
     bank: EnvLightBank,
+    view_frame: ViewFrame,
 }
 
 impl Teacher {
@@ -101,6 +102,7 @@ impl Teacher {
             model: model.no_grad(),
             layout: LayoutTensors::new(&layout, device),
             bank,
+            view_frame: info.view_frame,
         })
     }
 
@@ -121,6 +123,7 @@ impl Teacher {
         render: &RenderOptions,
     ) -> Vec<f32> {
         let out = self.model.forward(AvatarInputs {
+            view_frame: self.view_frame,
             views,
             light: LightInput::Grey(light),
             view_dir: dirs,
