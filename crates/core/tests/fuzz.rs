@@ -4,7 +4,8 @@
 //! inserts and deletes, truncation, duplicated chunks, numbers in text
 //! formats replaced by huge, negative or NaN values). Every case runs under
 //! `catch_unwind`: the test fails on any panic, and on an error whose message
-//! is empty.
+//! does not name what it read (the file, or the kind of input where the
+//! parser is given no file: each target's `names`).
 //!
 //! `TRAVATAR_FUZZ_CASES=N` runs N cases per parser (default below);
 //! `TRAVATAR_FUZZ_SECONDS=S` runs each parser for S seconds instead
@@ -243,6 +244,9 @@ struct Target {
     run: Runner,
     /// Relative cost: the default run gives it `DEFAULT_CASES / cost` cases.
     cost: u64,
+    /// What an error must name (one of these): the file it read, or the
+    /// kind of input where the parser is given no file.
+    names: &'static [&'static str],
 }
 
 fn generic(seeds: Vec<Vec<u8>>, text: bool) -> Generator {
@@ -378,12 +382,14 @@ fn envmap_targets() -> Vec<Target> {
             generate: generic(exr_seeds, false),
             run: Box::new(|b| via_file("case.exr", b, |p| EnvMap::load(p).map(drop).map_err(err))),
             cost: 1,
+            names: &["case.exr"],
         },
         Target {
             name: "envmap .hdr (EnvMap::load)",
             generate: generic(vec![hdr_rle, hdr_flat], false),
             run: Box::new(|b| via_file("case.hdr", b, |p| EnvMap::load(p).map(drop).map_err(err))),
             cost: 1,
+            names: &["case.hdr"],
         },
     ]
 }
@@ -422,6 +428,7 @@ fn image_targets() -> Vec<Target> {
                 })
             }),
             cost: 1,
+            names: &["case.png"],
         },
         Target {
             name: "image .exr (probe, read_image)",
@@ -435,6 +442,7 @@ fn image_targets() -> Vec<Target> {
                 })
             }),
             cost: 1,
+            names: &["case-img.exr"],
         },
     ]
 }
@@ -459,6 +467,7 @@ fn rig_targets() -> Vec<Target> {
                     .map_err(err)
             }),
             cost: 1,
+            names: &["rig.json"],
         },
         Target {
             name: "KRT (rig::krt::parse)",
@@ -469,6 +478,7 @@ fn rig_targets() -> Vec<Target> {
                     .map_err(err)
             }),
             cost: 1,
+            names: &["KRT"],
         },
     ]
 }
@@ -505,7 +515,8 @@ fn dataset_target() -> Target {
             std::fs::write(&frames, b).unwrap();
             Dataset::open(&dir).map(drop).map_err(err)
         }),
-        cost: 3,
+        cost: 2,
+        names: &["frames.jsonl"],
     }
 }
 
@@ -538,6 +549,7 @@ fn blendshapes_and_schedule_targets() -> Vec<Target> {
                     .map_err(err)
             }),
             cost: 1,
+            names: &["blendshapes.csv"],
         },
         Target {
             name: "schedule.jsonl (pattern::parse_schedule)",
@@ -548,6 +560,7 @@ fn blendshapes_and_schedule_targets() -> Vec<Target> {
                     .map_err(err)
             }),
             cost: 1,
+            names: &["schedule.jsonl"],
         },
     ]
 }
@@ -564,6 +577,7 @@ fn scene_target() -> Target {
                 .map_err(err)
         }),
         cost: 1,
+        names: &["case.scene"],
     }
 }
 
@@ -647,17 +661,22 @@ fn package_targets() -> Vec<Target> {
             }),
             run: Box::new(|b| {
                 match Package::from_zip_bytes(Path::new("case.travatar"), b.to_vec()) {
-                    Ok(pkg) => pkg.template_mesh().map(drop).map_err(err),
+                    Ok(pkg) => pkg
+                        .template_mesh(Path::new("case.travatar"))
+                        .map(drop)
+                        .map_err(err),
                     Err(e) => Err(err(e)),
                 }
             }),
-            cost: 6,
+            cost: 2,
+            names: &["case.travatar"],
         },
         Target {
             name: "package manifest.json (parse_manifest)",
             generate: generic(manifest_seed, true),
             run: Box::new(|b| parse_manifest(b).map(drop)),
             cost: 1,
+            names: &["manifest"],
         },
     ]
 }
@@ -715,12 +734,14 @@ fn drive_targets() -> Vec<Target> {
                     .map_err(err)
             }),
             cost: 1,
+            names: &["take.csv"],
         },
         Target {
             name: "Live Link UDP (LiveLinkPacket::decode)",
             generate: generic(packets, false),
             run: Box::new(|b| LiveLinkPacket::decode(b).map(drop).map_err(err)),
             cost: 1,
+            names: &["Live Link", "packet"],
         },
     ]
 }
@@ -737,6 +758,7 @@ fn gltf_targets() -> Vec<Target> {
                 via_file("case.glb", b, |p| mesh::load_gltf(p).map(drop).map_err(err))
             }),
             cost: 1,
+            names: &["case.glb"],
         },
         Target {
             name: "glTF .gltf (mesh::load_gltf)",
@@ -747,6 +769,7 @@ fn gltf_targets() -> Vec<Target> {
                 })
             }),
             cost: 1,
+            names: &["case.gltf"],
         },
     ]
 }
@@ -849,13 +872,15 @@ fn parsers_survive_arbitrary_and_mutated_input() {
                 Ok(Ok(())) => {}
                 Ok(Err(msg)) => {
                     row.errors += 1;
-                    if msg.trim().is_empty() && failures.len() < 20 {
+                    let named = t.names.iter().any(|n| msg.contains(n));
+                    if (msg.trim().is_empty() || !named) && failures.len() < 20 {
                         failures.push(format!(
-                            "{}: case {} gave an error with an empty message; input ({} bytes): {}",
+                            "{}: case {} gave an error that does not name {:?}: {msg:?}; input ({} bytes): {}",
                             t.name,
                             row.cases,
+                            t.names,
                             case.len(),
-                            hex(&case)
+                            hex(&case[..case.len().min(64)])
                         ));
                     }
                 }

@@ -129,7 +129,7 @@ fn zip_round_trip() {
         p.write(&path, PackageForm::Zip).unwrap();
         let back = Package::read(&path).unwrap();
         assert_eq!(back, p);
-        let mesh = back.template_mesh().unwrap();
+        let mesh = back.template_mesh(&path).unwrap();
         assert_eq!(mesh.n_vertices(), p.manifest.config.n_mesh);
         // Overwriting is atomic and leaves no temporary file of its own (the
         // folder is shared with tests running in parallel, so only this

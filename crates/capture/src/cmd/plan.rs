@@ -1,7 +1,7 @@
 //! `travatar-capture plan --rig RIG.json --frames N [--group 7] [--base 0.05]
 //! [--seed S] --out SCHEDULE.jsonl`: a capture schedule of group-light frames
-//! (the paper's protocol, see `travatar_core::pattern::schedule`), written
-//! atomically as JSON Lines.
+//! (the paper's protocol, see `travatar_core::pattern::schedule`), streamed
+//! as JSON Lines to a temporary file and renamed into place.
 //!
 //! Limits: at most [`pattern::MAX_FRAMES`] frames and
 //! [`pattern::MAX_SCHEDULE_VALUES`] light values (frames times lights), rigs
@@ -72,9 +72,14 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let mut out = Vec::new();
+    // Streamed to a temporary file and renamed into place: memory stays at
+    // one frame's line whatever the plan's size.
+    let mut out = travatar_core::io::AtomicWriter::create(&args.out)?;
+    let mut line = Vec::new();
     for frame in planner {
-        frame.write_line(&mut out)?;
+        line.clear();
+        frame.write_line(&mut line)?;
+        out.write(&line)?;
         if let Some(bar) = &bar
             && frame.frame % 1024 == 0
         {
@@ -84,7 +89,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<()> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    travatar_core::io::write_atomic(&args.out, &out)?;
+    out.commit()?;
     let n = rig.n_lights();
     eprintln!(
         "plan: {} frames ({:.2} s at {CAPTURE_FPS} fps), {} of {n} lights per group, base {}, seed {}, {:.2} cycles of centres -> {}",

@@ -117,7 +117,9 @@ pub const WIRE_NAMES: [&str; WIRE_COUNT] = [
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum PacketError {
     /// The packet ends inside a field.
-    #[error("truncated packet: {what} needs {need} byte(s) at offset {at}, the packet has {len}")]
+    #[error(
+        "Live Link packet: truncated: {what} needs {need} byte(s) at offset {at}, the packet has {len}"
+    )]
     Truncated {
         /// The field.
         what: &'static str,
@@ -129,10 +131,12 @@ pub enum PacketError {
         len: usize,
     },
     /// Not the version the app sends.
-    #[error("packet version {0}, expected {PACKET_VERSION}")]
+    #[error("Live Link packet: version {0}, expected {PACKET_VERSION}")]
     Version(u8),
     /// A string length that is negative or runs past the packet.
-    #[error("{what}: length {length} is negative or longer than the {left} byte(s) left")]
+    #[error(
+        "Live Link packet: {what}: length {length} is negative or longer than the {left} byte(s) left"
+    )]
     StringLength {
         /// The field.
         what: &'static str,
@@ -142,10 +146,10 @@ pub enum PacketError {
         left: usize,
     },
     /// More values than the 61 the format has.
-    #[error("{0} values, the format has at most {WIRE_COUNT}")]
+    #[error("Live Link packet: {0} values, the format has at most {WIRE_COUNT}")]
     Count(usize),
     /// A value that is NaN or infinite.
-    #[error("value {index} ({name}) is not finite")]
+    #[error("Live Link packet: value {index} ({name}) is not finite")]
     NotFinite {
         /// Wire index.
         index: usize,
@@ -153,10 +157,10 @@ pub enum PacketError {
         name: &'static str,
     },
     /// Bytes after the last value.
-    #[error("{0} byte(s) left over after the values")]
+    #[error("Live Link packet: {0} byte(s) left over after the values")]
     Trailing(usize),
     /// A string too long for the `i32` length prefix (encoding only).
-    #[error("{0} is too long to encode")]
+    #[error("Live Link packet: {0} is too long to encode")]
     TooLong(&'static str),
 }
 

@@ -208,16 +208,17 @@ impl Package {
         Ok(package)
     }
 
-    /// The template mesh (millimetres), parsed from `template.glb`.
-    pub fn template_mesh(&self) -> Result<Mesh> {
+    /// The template mesh (millimetres), parsed from `template.glb`; an error
+    /// names `package` (the package's path, as read) and the member.
+    pub fn template_mesh(&self, package: &Path) -> Result<Mesh> {
         let tmp = TempFile::new("glb");
         io::write_atomic(&tmp.0, &self.template)?;
         load_gltf(&tmp.0).map_err(|e| {
-            Error::invalid(format!(
-                "{}: {}",
-                self.manifest.template.file,
-                e.to_string().replace(&tmp.0.display().to_string(), "")
-            ))
+            let why = e.to_string();
+            let why = why
+                .strip_prefix(&format!("{}: ", tmp.0.display()))
+                .unwrap_or(&why);
+            Error::format(package, format!("{}: {why}", self.manifest.template.file))
         })
     }
 }
