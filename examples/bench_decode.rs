@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use travatar::core::package::Package;
 use travatar::decode::compose_frame;
 use travatar::error::report;
-use travatar::runtime::{DecodeInput, Decoder, LightInput};
+use travatar::runtime::{DecodeInput, Decoder, LightInput, check_package};
 
 struct Options {
     packages: Vec<PathBuf>,
@@ -67,6 +67,7 @@ fn stats(mut t: Vec<Duration>) -> (f64, f64, f64) {
 
 fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
     let package = Package::read(path).map_err(|e| report(&e))?;
+    check_package(&package).map_err(|e| format!("{}: {e}", path.display()))?;
     let m = &package.manifest;
     let c = &m.config;
     let t0 = Instant::now();

@@ -38,7 +38,7 @@ pub mod error;
 pub mod headless;
 pub mod lighting;
 pub mod render;
-pub mod runtime;
+pub use travatar_runtime as runtime;
 
 pub use asset::{AvatarAssetPlugin, AvatarPackage, AvatarPackageError, AvatarPackageLoader};
 pub use avatar::{
