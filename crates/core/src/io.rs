@@ -42,7 +42,8 @@ impl AtomicWriter {
             name.to_string_lossy(),
             std::process::id()
         ));
-        let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        // Errors name the target: the temporary file is this writer's detail.
+        let file = std::fs::File::create(&tmp).map_err(|e| Error::io(path, e))?;
         Ok(AtomicWriter {
             path: path.to_path_buf(),
             tmp,
