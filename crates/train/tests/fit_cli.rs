@@ -70,7 +70,10 @@ fn a_short_fit_lowers_the_loss_and_eval_reports_every_split() {
     let l1 = column(&rows, "l1");
     let first: f64 = l1[..10].iter().sum::<f64>() / 10.0;
     let last: f64 = l1[l1.len() - 10..].iter().sum::<f64>() / 10.0;
-    assert!(last < 0.7 * first, "L1 {first} -> {last}");
+    // Four rays in five are on the head, where the error is, and the rate
+    // decays to a tenth over the 150 iterations: L1 falls by about 30 %
+    // (0.703 measured), where uniform rays at a constant rate fell further.
+    assert!(last < 0.75 * first, "L1 {first} -> {last}");
     let total = column(&rows, "total");
     assert!(total.iter().all(|v| v.is_finite()));
 
@@ -394,9 +397,20 @@ fn the_nl_ts_variant_trains_from_its_teacher_and_resumes_exactly() {
     assert_ne!(column(&csv_rows(&plain), "l1"), l1);
 
     let part = tmp("run-ts-part");
+    // The part run's learning rate decays over the whole run's 4
+    // iterations, as the uninterrupted run's does.
     must(call(
         &part,
-        &["--variant", "nl-ts", "--teacher", t, "--iters", "2"],
+        &[
+            "--variant",
+            "nl-ts",
+            "--teacher",
+            t,
+            "--iters",
+            "2",
+            "--lr-decay-iters",
+            "4",
+        ],
     ));
     let e = call(
         &part,

@@ -302,7 +302,7 @@ fn total_applies_the_config_weights_and_skips_zero_ones() {
         patches: None,
     };
     let w = cfg.loss;
-    assert_eq!(w, LossWeights::paper());
+    assert_eq!(w, LossWeights::with_known_poses());
     let terms = total_loss(&w, &set, None, inputs.clone());
     // Computed terms: l1, prim_rt, volume, kld; VGG, GAN and Laplacian lack
     // their inputs.
