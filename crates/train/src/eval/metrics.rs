@@ -53,6 +53,9 @@ pub struct SplitMetrics {
     pub foreground_fraction: f64,
     /// SSIM on the head crop (module docs).
     pub head_crop_ssim: f64,
+    /// Mean alpha of the render over the ground truth's head mask: 1 for an
+    /// opaque head, lower where the plate shows through a ghostly one.
+    pub head_alpha: f64,
     /// Images counted per source of the ground-truth mask (`coverage`: the
     /// capture's; `plate_difference`: the image against its plate).
     pub mask_sources: BTreeMap<String, usize>,
@@ -91,6 +94,8 @@ pub struct Accum {
     fraction: f64,
     crop: f64,
     crop_images: usize,
+    head_alpha: f64,
+    head_alpha_images: usize,
     images: usize,
     sources: BTreeMap<String, usize>,
     frames: BTreeSet<u64>,
@@ -168,6 +173,16 @@ impl Accum {
             self.fg[2] += m.ssim;
             self.fg_images += 1;
         }
+        let (sum, n) = p
+            .mask
+            .iter()
+            .zip(p.alpha)
+            .filter(|(m, _)| **m)
+            .fold((0f64, 0usize), |(s, n), (_, &a)| (s + f64::from(a), n + 1));
+        if n > 0 {
+            self.head_alpha += sum / n as f64;
+            self.head_alpha_images += 1;
+        }
         if let Some(bx) = head_box(p.mask, w, h) {
             let (cw, ch) = (bx.2 - bx.0, bx.3 - bx.1);
             if cw >= SSIM_WINDOW && ch >= SSIM_WINDOW {
@@ -203,6 +218,7 @@ impl Accum {
                 },
                 foreground_fraction: self.fraction / n,
                 head_crop_ssim: self.crop / self.crop_images.max(1) as f64,
+                head_alpha: self.head_alpha / self.head_alpha_images.max(1) as f64,
                 mask_sources: self.sources.clone(),
                 frames: self.frames.len(),
                 images: self.images,
@@ -271,6 +287,9 @@ mod tests {
         assert!((m.foreground_fraction - 100.0 / 1200.0).abs() < 1e-9);
         assert!(m.head_crop_ssim < m.ssim, "{m:?}");
         assert_eq!(m.mask_sources["coverage"], 1);
+        assert_eq!(m.head_alpha, 0.0);
+        let opaque = vec![1.0; w * h];
+        assert_eq!(score(&opaque).head_alpha, 1.0);
 
         // A floater (alpha on the wall) joins the foreground.
         let mut floater = alpha.clone();
