@@ -515,7 +515,7 @@ fn dataset_target() -> Target {
             std::fs::write(&frames, b).unwrap();
             Dataset::open(&dir).map(drop).map_err(err)
         }),
-        cost: 2,
+        cost: 1,
         names: &["frames.jsonl"],
     }
 }
@@ -668,7 +668,7 @@ fn package_targets() -> Vec<Target> {
                     Err(e) => Err(err(e)),
                 }
             }),
-            cost: 2,
+            cost: 1,
             names: &["case.travatar"],
         },
         Target {
