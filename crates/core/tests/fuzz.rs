@@ -3,8 +3,9 @@
 //! and structure-aware mutations of a valid input built here (bit flips, byte
 //! inserts and deletes, truncation, duplicated chunks, numbers in text
 //! formats replaced by huge, negative or NaN values). Every case runs under
-//! `catch_unwind`: the test fails on any panic, and on an error whose message
-//! does not name what it read (the file, or the kind of input where the
+//! `catch_unwind`: the test fails on any panic, on a single allocation over
+//! `MAX_CASE_ALLOCATION` (a counting global allocator sees every request),
+//! and on an error whose message does not name what it read (the file, or the kind of input where the
 //! parser is given no file: each target's `names`).
 //!
 //! `TRAVATAR_FUZZ_CASES=N` runs N cases per parser (default below);
@@ -777,6 +778,62 @@ fn gltf_targets() -> Vec<Target> {
 /// Panic messages caught by the hook, with where they happened.
 static PANICS: Mutex<Vec<String>> = Mutex::new(Vec::new());
 
+/// The largest single allocation a case may make: the cases are at most a
+/// few MB, so anything near this is sized by a number read from the input.
+const MAX_CASE_ALLOCATION: usize = 256 << 20;
+
+/// The test binary's allocator: the system's, recording the largest single
+/// request since [`counting::reset`].
+#[allow(
+    unsafe_code,
+    reason = "a global allocator is the only way to see each case's largest allocation; it forwards to System unchanged"
+)]
+mod counting {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    static LARGEST: AtomicUsize = AtomicUsize::new(0);
+
+    /// Forwards to [`System`], noting each request's size.
+    pub struct Counting;
+
+    // SAFETY: every call forwards to `System` with the caller's arguments.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+            // SAFETY: the caller's contract is `System`'s.
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+            LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+            // SAFETY: as above.
+            unsafe { System.alloc_zeroed(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: as above.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            LARGEST.fetch_max(new_size, Ordering::Relaxed);
+            // SAFETY: as above.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    /// Starts a new measurement.
+    pub fn reset() {
+        LARGEST.store(0, Ordering::Relaxed);
+    }
+
+    /// The largest request since [`reset`] (in any thread of the binary).
+    pub fn largest() -> usize {
+        LARGEST.load(Ordering::Relaxed)
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: counting::Counting = counting::Counting;
+
 /// The message and place of the last panic, if the hook saw one.
 fn take_panic() -> Option<String> {
     PANICS.lock().unwrap().pop()
@@ -802,6 +859,7 @@ struct Row {
     panics: u64,
     slowest: Duration,
     total: Duration,
+    largest_allocation: usize,
 }
 
 #[test]
@@ -856,6 +914,7 @@ fn parsers_survive_arbitrary_and_mutated_input() {
             panics: 0,
             slowest: Duration::ZERO,
             total: Duration::ZERO,
+            largest_allocation: 0,
         };
         loop {
             match budget {
@@ -865,8 +924,20 @@ fn parsers_survive_arbitrary_and_mutated_input() {
             }
             let case = (t.generate)(&mut rng);
             let c0 = Instant::now();
+            counting::reset();
             let outcome = catch_unwind(AssertUnwindSafe(|| (t.run)(&case)));
+            let largest = counting::largest();
             row.slowest = row.slowest.max(c0.elapsed());
+            row.largest_allocation = row.largest_allocation.max(largest);
+            if largest > MAX_CASE_ALLOCATION && failures.len() < 20 {
+                failures.push(format!(
+                    "{}: case {} allocated {largest} bytes at once (at most {MAX_CASE_ALLOCATION}); input ({} bytes): {}",
+                    t.name,
+                    row.cases + 1,
+                    case.len(),
+                    hex(&case[..case.len().min(64)])
+                ));
+            }
             row.cases += 1;
             match outcome {
                 Ok(Ok(())) => {}
@@ -906,18 +977,19 @@ fn parsers_survive_arbitrary_and_mutated_input() {
     let _ = std::fs::remove_dir_all(tmp_dir());
 
     println!(
-        "\n{:<48} {:>8} {:>8} {:>7} {:>12} {:>8}",
-        "parser", "cases", "errors", "panics", "slowest (ms)", "time (s)"
+        "\n{:<48} {:>8} {:>8} {:>7} {:>12} {:>8} {:>12}",
+        "parser", "cases", "errors", "panics", "slowest (ms)", "time (s)", "largest (MB)"
     );
     for r in &rows {
         println!(
-            "{:<48} {:>8} {:>8} {:>7} {:>12.1} {:>8.2}",
+            "{:<48} {:>8} {:>8} {:>7} {:>12.1} {:>8.2} {:>12.1}",
             r.name,
             r.cases,
             r.errors,
             r.panics,
             r.slowest.as_secs_f64() * 1e3,
-            r.total.as_secs_f64()
+            r.total.as_secs_f64(),
+            r.largest_allocation as f64 / 1e6
         );
     }
     let total: u64 = rows.iter().map(|r| r.cases).sum();
