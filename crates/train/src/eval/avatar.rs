@@ -9,9 +9,9 @@ use travatar_core::drive::arkit::NAMES;
 use travatar_core::imageio::LinearImage;
 use travatar_core::rig::Camera;
 
-use super::placement::Placement;
 use crate::data::encoder_views;
 use crate::expression::ExpressionRecord;
+use crate::infer::Placement;
 use crate::infer::{Pose, Rendered, Renderer, ViewLight};
 
 /// A frame of the dataset as eval hands it to an avatar.

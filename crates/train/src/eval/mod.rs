@@ -14,7 +14,6 @@
 pub mod avatar;
 pub mod metrics;
 pub mod package;
-pub mod placement;
 pub mod sheet;
 
 use std::collections::BTreeMap;
@@ -29,12 +28,11 @@ use travatar_core::rig::Camera;
 
 use crate::data::{encoder_cameras, split_cameras};
 use crate::expression::ExpressionRecord;
-use crate::infer::{Renderer, ViewLight, plate, spread, target_units};
+use crate::infer::{Placement, Renderer, ViewLight, plate, spread, target_units};
 use crate::run::{FittedRun, files, open_fitted};
 use avatar::{FrameRef, RunAvatar, RunDrive, Scored};
 use metrics::Pair;
 use package::PackageAvatar;
-use placement::Placement;
 
 pub use metrics::{Accum, SplitMetrics};
 

@@ -18,7 +18,7 @@ use travatar_core::rig::Camera;
 use travatar_runtime::{DecodeInput, Decoder, ExpressionModel, LightInput, check_package};
 
 use super::avatar::{FrameRef, Scored, frame_weights};
-use super::placement::Placement;
+use crate::infer::Placement;
 use crate::infer::{Decoded, Look, Pose, Rendered, Stage, ViewLight, grey_to_rgb, view_direction};
 
 /// A package ready to score.
@@ -126,20 +126,14 @@ impl Scored for PackageAvatar {
             view_dir: (frame.pose.rotation.transpose() * view_direction(camera, self.origin()))
                 .to_array(),
         })?;
-        let clip = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
         let decoded = Decoded {
             vertices: out
                 .vertices
                 .chunks_exact(3)
                 .map(|v| Vec3::new(v[0], v[1], v[2]))
                 .collect(),
+            voxels: out.voxels_rgba(),
             transforms: out.transforms,
-            voxels: out
-                .opacity
-                .iter()
-                .zip(out.rgb.chunks_exact(3))
-                .flat_map(|(a, c)| [clip(c[0]), clip(c[1]), clip(c[2]), clip(*a)])
-                .collect(),
             m: self.m,
         };
         let stage = Stage {

@@ -10,7 +10,7 @@
 use anyhow::Result;
 use glam::{Mat3, Vec3};
 use travatar_core::metrics::LUMA_WEIGHTS;
-use travatar_core::primitives::{DposFrame, PrimitiveLayout, compose_channels};
+use travatar_core::primitives::{PrimitiveLayout, compose_posed};
 use travatar_core::raymarch::{self, HeadPose, MarchOptions, Volume};
 use travatar_core::rig::Camera;
 
@@ -86,12 +86,13 @@ impl Stage<'_> {
         camera: &Camera,
         look: &Look,
     ) -> Result<Rendered> {
-        let frames = self.layout.mesh_frames(&decoded.vertices)?;
-        let mut prims = compose_channels(&frames, &decoded.transforms, DposFrame::Model)?;
-        for p in &mut prims {
-            p.position = pose.rotation * p.position + pose.translation;
-            p.rotation = pose.rotation * p.rotation;
-        }
+        let prims = compose_posed(
+            self.layout,
+            &decoded.vertices,
+            &decoded.transforms,
+            pose.rotation,
+            pose.translation,
+        )?;
         let volume = Volume {
             primitives: &prims,
             voxels: &decoded.voxels,

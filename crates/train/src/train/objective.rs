@@ -31,7 +31,7 @@ use super::teacher::Teacher;
 use super::{FitOptions, Variant};
 use crate::checkpoint::Checkpoint;
 use crate::data::encoder_views;
-use crate::infer::view_direction;
+use crate::infer::{Placement, view_direction};
 use crate::loss::{
     GanKind, LaplacianConfig, LaplacianLoss, LossInputs, LossSet, PatchDiscriminator,
     PatchDiscriminatorConfig, PatchPair, RayPair, VggLoss, VggLossConfig, discriminator_loss,
@@ -640,24 +640,22 @@ impl Objective {
 /// frame's (on which the template was placed): with `x = R_f x_head + t_f`
 /// (mm) and the template at `R_0, t_0`, the model's `v = R v_t + t` has
 /// `R = R_f R_0^T` and `t = (R (origin - t_0) + t_f - origin) / volradius`.
-/// `None` unless every frame records a pose.
+/// `None` unless every frame records a pose. The rule is [`Placement::pose`].
 fn known_poses(ds: &Dataset, origin: Vec3, volradius: f32) -> Option<Vec<[f32; 12]>> {
-    let frames = ds.frames();
-    let p0 = frames.first()?.head_pose.as_ref()?;
-    let mat = |r: &[[f64; 3]; 3]| glam::DMat3::from_cols_array_2d(r).transpose();
-    let r0 = mat(&p0.r);
-    let t0 = glam::DVec3::from(p0.t);
-    let o = origin.as_dvec3();
-    frames
+    let placement = Placement::new(ds, origin.as_dvec3(), f64::from(volradius));
+    placement.first?;
+    ds.frames()
         .iter()
         .map(|f| {
-            let p = f.head_pose.as_ref()?;
-            let r = mat(&p.r) * r0.transpose();
-            let t = (r * (o - t0) + glam::DVec3::from(p.t) - o) / volradius as f64;
-            let rows = r.transpose().to_cols_array();
+            let pose = placement.pose(Some(f.head_pose.as_ref()?));
+            let rows = pose.rotation.transpose().to_cols_array();
             let mut v = [0f32; 12];
-            for (k, x) in rows.iter().chain(t.to_array().iter()).enumerate() {
-                v[k] = *x as f32;
+            for (k, x) in rows
+                .iter()
+                .chain(pose.translation.to_array().iter())
+                .enumerate()
+            {
+                v[k] = *x;
             }
             Some(v)
         })

@@ -1,6 +1,8 @@
 //! Where an avatar sits in the capture when no encoder tracks it: the
 //! model-space origin, and each frame's head pose from the dataset's
 //! records relative to the first frame (on which the template was placed).
+//! The one definition of that relative pose: eval drives packages with it
+//! and the trainer's known-pose term pulls the encoder towards it.
 //!
 //! A run knows its origin (`run.json`). A package does not record one: its
 //! template is the placed template less the origin, so the origin is found
@@ -14,7 +16,7 @@ use glam::{DMat3, DVec3, Vec3};
 use travatar_core::dataset::{Dataset, HeadPose};
 use travatar_core::mesh::Mesh;
 
-use crate::infer::Pose;
+use super::view::Pose;
 
 /// The farthest (mm) a package's template vertex may lie from the dataset's
 /// template placed on the first frame.
@@ -122,11 +124,12 @@ impl Placement {
         };
         let (rf, tf) = pose_of(p);
         let r = rf * r0.transpose();
-        let t = tf - r * t0;
         let o = self.origin;
+        // x' = R (x - t0) + tf about the origin, in model units.
+        let t = (r * (o - t0) + tf - o) / self.volradius;
         Pose {
             rotation: r.as_mat3(),
-            translation: ((r * o + t - o) / self.volradius).as_vec3(),
+            translation: t.as_vec3(),
         }
     }
 }
