@@ -25,7 +25,7 @@ use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use travatar_core::primitives::{DposFrame, PrimitiveLayout, compose_channels};
+use travatar_core::primitives::{PrimitiveLayout, compose_posed};
 
 /// Why a decode failed.
 #[derive(Debug, thiserror::Error)]
@@ -119,21 +119,9 @@ pub fn compose_frame(
         .chunks_exact(3)
         .map(|v| Vec3::new(v[0], v[1], v[2]))
         .collect();
-    let frames = layout.mesh_frames(&vertices)?;
-    let mut prims = compose_channels(&frames, &out.transforms, DposFrame::Model)?;
     let t = head_translation_m / (volradius_mm * MM_TO_M);
-    for p in &mut prims {
-        p.position = head_rotation * p.position + t;
-        p.rotation = head_rotation * p.rotation;
-    }
-    let clip = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
-    let voxels: Vec<f32> = out
-        .opacity
-        .iter()
-        .zip(out.rgb.chunks_exact(3))
-        .flat_map(|(a, c)| [clip(c[0]), clip(c[1]), clip(c[2]), clip(*a)])
-        .collect();
-    AvatarFrame::new(prims, voxels, m, volradius_mm)
+    let prims = compose_posed(layout, &vertices, &out.transforms, head_rotation, t)?;
+    AvatarFrame::new(prims, out.voxels_rgba(), m, volradius_mm)
 }
 
 /// Applies finished decodes and starts new ones (see the module docs).

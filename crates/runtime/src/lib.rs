@@ -162,6 +162,20 @@ pub struct DecodeOutput {
     pub rgb: Vec<f32>,
 }
 
+impl DecodeOutput {
+    /// The marcher's voxel buffer `[n_prim][z][y][x][rgba]`: `rgb` and
+    /// `opacity` interleaved voxel by voxel (docs/package.md), each value
+    /// clipped at 0 and a non-finite one made 0.
+    pub fn voxels_rgba(&self) -> Vec<f32> {
+        let clip = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        self.opacity
+            .iter()
+            .zip(self.rgb.chunks_exact(3))
+            .flat_map(|(a, c)| [clip(c[0]), clip(c[1]), clip(c[2]), clip(*a)])
+            .collect()
+    }
+}
+
 /// One ONNX Runtime session over a package's decoders.
 #[derive(Debug)]
 pub struct Decoder {

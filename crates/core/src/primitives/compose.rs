@@ -192,6 +192,28 @@ pub fn compose_channels(
     compose(frames, &ch(0), &ch(3), &ch(6), dpos_frame)
 }
 
+/// The primitives of a decoded frame: the mesh frames of `vertices` (model
+/// units, before the head pose) on `layout`, composed with the decoder's
+/// flat `deltas` ([`compose_channels`], model-frame `dpos` as MVP), then
+/// posed rigidly: `position = R position + t`, `rotation = R rotation`
+/// (`translation` in model units). What a player and the trainer's eval do
+/// with a decode.
+pub fn compose_posed(
+    layout: &super::PrimitiveLayout,
+    vertices: &[Vec3],
+    deltas: &[f32],
+    rotation: Mat3,
+    translation: Vec3,
+) -> Result<Vec<Primitive>> {
+    let frames = layout.mesh_frames(vertices)?;
+    let mut prims = compose_channels(&frames, deltas, DposFrame::Model)?;
+    for p in &mut prims {
+        p.position = rotation * p.position + translation;
+        p.rotation = rotation * p.rotation;
+    }
+    Ok(prims)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

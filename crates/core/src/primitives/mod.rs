@@ -19,7 +19,8 @@ mod uv_grid;
 
 pub use bounds::{Aabb, aabb_of};
 pub use compose::{
-    DposFrame, base_scale, compose, compose_channels, integer_cbrt, rodrigues, rodrigues_backward,
+    DposFrame, base_scale, compose, compose_channels, compose_posed, integer_cbrt, rodrigues,
+    rodrigues_backward,
 };
 pub use frame::{MeshFrame, tangent_frame};
 pub use layout::{Anchor, PrimitiveLayout, texel_centre};
