@@ -108,6 +108,7 @@ fn bench(path: &Path, o: &Options) -> Result<Vec<String>, String> {
                 &m.layout,
                 c.m,
                 c.volradius_mm,
+                m.light_scale.display_gain_or_one(),
                 &out,
                 Mat3::IDENTITY,
                 Vec3::ZERO,

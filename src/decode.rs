@@ -100,16 +100,21 @@ struct Composer {
     layout: Arc<PrimitiveLayout>,
     m: usize,
     volradius_mm: f32,
+    display_gain: f32,
 }
 
 /// The frame of one decode: the mesh frames of the decoded vertices
 /// composed with the primitive deltas (MVP's model-frame `dpos`), posed by
 /// the head pose (rotation, translation in metres), and the voxels
-/// interleaved `[p][z][y][x][rgba]` with colour and density clipped at 0.
+/// interleaved `[p][z][y][x][rgba]` with colour and density clipped at 0,
+/// the colour times `display_gain` (the package's
+/// `light_scale.display_gain`: radiance as the capture's cameras recorded
+/// it; the marcher is linear in voxel colour, so this scales the picture).
 pub fn compose_frame(
     layout: &PrimitiveLayout,
     m: usize,
     volradius_mm: f32,
+    display_gain: f32,
     out: &DecodeOutput,
     head_rotation: Mat3,
     head_translation_m: Vec3,
@@ -121,7 +126,13 @@ pub fn compose_frame(
         .collect();
     let t = head_translation_m / (volradius_mm * MM_TO_M);
     let prims = compose_posed(layout, &vertices, &out.transforms, head_rotation, t)?;
-    AvatarFrame::new(prims, out.voxels_rgba(), m, volradius_mm)
+    let mut voxels = out.voxels_rgba();
+    if display_gain != 1.0 {
+        for v in voxels.chunks_exact_mut(4) {
+            v[..3].iter_mut().for_each(|c| *c *= display_gain);
+        }
+    }
+    AvatarFrame::new(prims, voxels, m, volradius_mm)
 }
 
 /// Applies finished decodes and starts new ones (see the module docs).
@@ -183,14 +194,17 @@ pub fn decode_avatars(
         let (Some(ExpressionInput(Ok(z))), Some(ResolvedLight(Ok(light)))) = (code, light) else {
             continue;
         };
-        // The head's frame in the world (metres), without scale.
-        let head = transform.compute_transform() * avatar.head_pose;
-        let head_frame = Transform {
+        // As in training: the direction from the model's origin (the
+        // entity, without scale) to the eye, turned into the head's frame
+        // by the head pose's rotation (`infer::view_direction` and
+        // `ViewFrame::Head` of the trainer).
+        let entity = Transform {
             scale: Vec3::ONE,
-            ..head
+            ..transform.compute_transform()
         };
+        let head_rotation = Mat3::from_quat(avatar.head_pose.rotation.normalize());
         let view = eye
-            .map(|e| head_frame.to_matrix().inverse().transform_point3(e))
+            .map(|e| head_rotation.transpose() * entity.to_matrix().inverse().transform_point3(e))
             .and_then(|v| v.try_normalize())
             .unwrap_or(Vec3::Z);
         let request = Request {
@@ -201,7 +215,7 @@ pub fn decode_avatars(
                 light: light.clone(),
                 view_dir: view.to_array(),
             },
-            head_rotation: Mat3::from_quat(avatar.head_pose.rotation.normalize()),
+            head_rotation,
             head_translation_m: avatar.head_pose.translation,
         };
         if state.last.as_ref() == Some(&request) {
@@ -214,6 +228,7 @@ pub fn decode_avatars(
             layout: model.layout.clone(),
             m: model.manifest.config.m,
             volradius_mm: model.volradius_mm(),
+            display_gain: model.manifest.light_scale.display_gain_or_one(),
         };
         let job = request.clone();
         state.task = Some(AsyncComputeTaskPool::get().spawn(async move {
@@ -223,6 +238,7 @@ pub fn decode_avatars(
                 &composer.layout,
                 composer.m,
                 composer.volradius_mm,
+                composer.display_gain,
                 &out,
                 job.head_rotation,
                 job.head_translation_m,

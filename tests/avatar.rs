@@ -226,3 +226,70 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The B=3 colour decode keeps each channel's own light: a red-only light
+/// lights only red, a blue-only one only blue (a swap of channels between
+/// the light vectors and the voxels fails here), and a decode composes
+/// into voxels times the package's display gain.
+#[test]
+fn a_red_light_lights_only_red_and_the_display_gain_scales_the_voxels() {
+    use travatar::decode::compose_frame;
+    use travatar::runtime::{DecodeInput, Decoder, LightInput};
+    if !have_runtime("a_red_light_lights_only_red") {
+        return;
+    }
+    let p = Package::read(&fixture()).unwrap();
+    let m = &p.manifest;
+    let (n, zd) = (m.config.n_lights, m.config.z_dim);
+    let decoder = Decoder::new(&p.decoders, m, 1).unwrap();
+    let decode = |c: usize| {
+        let mut ch = vec![vec![0.0f32; n]; 3];
+        ch[c] = vec![0.1; n];
+        let [r, g, b]: [Vec<f32>; 3] = ch.try_into().unwrap();
+        decoder
+            .run(&DecodeInput {
+                z: vec![0.0; zd],
+                light: LightInput::from_channels(r, g, b),
+                view_dir: [0.0, 0.0, 1.0],
+            })
+            .unwrap()
+    };
+    let size = |v: &[f32], c: usize| v.iter().skip(c).step_by(3).map(|x| x.abs()).sum::<f32>();
+    for lit in [0, 2] {
+        let out = decode(lit);
+        let sums: Vec<f32> = (0..3).map(|c| size(&out.rgb, c)).collect();
+        eprintln!("light on channel {lit}: |rgb| per channel {sums:?}");
+        assert!(sums[lit] > 0.0, "channel {lit} is lit: {sums:?}");
+        for c in (0..3).filter(|c| *c != lit) {
+            assert!(
+                sums[c] <= 1e-6 * sums[lit],
+                "channel {c} is dark under a light on {lit} only: {sums:?}"
+            );
+        }
+    }
+    let out = decode(0);
+    let layout = &m.layout;
+    let frame = |gain: f32| {
+        compose_frame(
+            layout,
+            m.config.m,
+            m.config.volradius_mm,
+            gain,
+            &out,
+            bevy::math::Mat3::IDENTITY,
+            Vec3::ZERO,
+        )
+        .unwrap()
+    };
+    let (one, two) = (frame(1.0), frame(2.0));
+    for (a, b) in one
+        .voxels()
+        .chunks_exact(4)
+        .zip(two.voxels().chunks_exact(4))
+    {
+        assert_eq!(b[3], a[3], "density is not scaled");
+        for c in 0..3 {
+            assert!((b[c] - 2.0 * a[c]).abs() <= 1e-6 * a[c].abs().max(1.0));
+        }
+    }
+}

@@ -205,4 +205,17 @@ impl Manifest {
     pub fn gain_of(&self, name: &str) -> f32 {
         self.gain.get(name).copied().unwrap_or(1.0)
     }
+
+    /// The mean [`Manifest::gain_of`] over `cameras` (1.0 for none): the
+    /// scale from radiance to the recorded units of a typical camera.
+    pub fn mean_gain<S: AsRef<str>>(&self, cameras: &[S]) -> f32 {
+        if cameras.is_empty() {
+            return 1.0;
+        }
+        cameras
+            .iter()
+            .map(|n| self.gain_of(n.as_ref()))
+            .sum::<f32>()
+            / cameras.len() as f32
+    }
 }

@@ -115,6 +115,15 @@ pub struct LightScale {
     pub max: f32,
     /// Number of frames the statistics were taken over.
     pub n_frames: usize,
+    /// What the capture's cameras made of the avatar's radiance: each
+    /// recorded `gain x radiance` (clipped to `[0, 1]`; the dataset's
+    /// per-camera `gain`), and this is the mean gain of the training
+    /// cameras. A player multiplies the marched radiance by it, so that a
+    /// light vector of the training frames' brightness shows the avatar as
+    /// the capture's cameras recorded it. `None` (packages written before
+    /// it existed): 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub display_gain: Option<f32>,
 }
 
 impl LightScale {
@@ -133,7 +142,22 @@ impl LightScale {
             mean_norm: (norm / n as f64) as f32,
             max,
             n_frames: n,
+            display_gain: None,
         })
+    }
+
+    /// The same statistics with the capture's display gain
+    /// ([`LightScale::display_gain`]).
+    pub fn with_display_gain(self, gain: f32) -> Self {
+        LightScale {
+            display_gain: Some(gain),
+            ..self
+        }
+    }
+
+    /// [`LightScale::display_gain`], 1 where the package records none.
+    pub fn display_gain_or_one(&self) -> f32 {
+        self.display_gain.unwrap_or(1.0)
     }
 
     /// `mean_sum / n_lights`: the radiance of a uniform environment whose

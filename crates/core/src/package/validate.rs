@@ -77,6 +77,13 @@ impl Manifest {
                 p.push(format!("light_scale.{name} = {v}: must be finite and >= 0"));
             }
         }
+        if let Some(g) = s.display_gain
+            && !(g.is_finite() && g > 0.0)
+        {
+            p.push(format!(
+                "light_scale.display_gain = {g}: must be finite and > 0"
+            ));
+        }
         if s.n_frames == 0 {
             p.push("light_scale.n_frames is 0: the statistics need at least one frame".into());
         }

@@ -38,6 +38,19 @@ pub struct PackageFrame {
     pose: Pose,
 }
 
+impl PackageFrame {
+    /// The expression code `expression.onnx` gave for the frame.
+    pub fn code(&self) -> &[f32] {
+        &self.z
+    }
+
+    /// The head pose relative to the package's origin
+    /// ([`PackageAvatar::origin`]): rotation, translation in model units.
+    pub fn pose(&self) -> &Pose {
+        &self.pose
+    }
+}
+
 impl PackageAvatar {
     /// Reads and checks the package at `path` (the plugin's checks), opens
     /// its ONNX Runtime sessions with `threads` intra-op threads, and places

@@ -69,7 +69,8 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         bail!("dataset {}: no frames", ds.dir().display());
     }
     let light_scale = LightScale::from_light_vectors(frames.iter().map(|f| &f.light[..]))
-        .context("the dataset's frames have no light vectors")?;
+        .context("the dataset's frames have no light vectors")?
+        .with_display_gain(ds.manifest().mean_gain(&info.train_cameras));
     let mut bank = Vec::new();
     for fi in spread(frames.len(), opts.bank.min(frames.len())) {
         let f = &frames[fi];
