@@ -362,6 +362,7 @@ pub fn synthesise(config: &SynthConfig, out: &Path, options: &Options) -> Result
                 writer_ref.write_test_image(&cam.name, i as u64, &shot.images[k])?;
                 writer_ref.write_test_background(&cam.name, i as u64, &shot.backgrounds[k])?;
                 writer_ref.write_test_mask(&cam.name, i as u64, &shot.coverage[k])?;
+                writer_ref.write_test_regions(&cam.name, i as u64, &shot.regions[k])?;
             }
             bar.inc(1);
             Ok(())

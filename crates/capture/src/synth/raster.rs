@@ -20,6 +20,10 @@ pub struct Foreground {
     pub rgb: Vec<[f32; 3]>,
     /// Coverage in `[0, 1]`.
     pub alpha: Vec<f32>,
+    /// Per pixel, the [`travatar_core::dataset::regions::Region`] label when every sample
+    /// of the pixel hits the subject in that region, else 0 (background,
+    /// silhouette edges and region borders).
+    pub region: Vec<u8>,
 }
 
 /// What the rasteriser needs of the mesh in one frame, for one view.
@@ -106,6 +110,10 @@ pub fn rasterise(view: &View, surface: &Surface, ss: usize) -> Foreground {
     }
     let mut rgb = vec![[0.0f32; 3]; w * h];
     let mut alpha = vec![0.0f32; w * h];
+    // Per pixel: the first sample's label and how many samples share it
+    // (`u32::MAX` once two labels met).
+    let mut label = vec![0u8; w * h];
+    let mut same = vec![0u32; w * h];
     let norm = 1.0 / (ss * ss) as f32;
     for y in 0..sh {
         for x in 0..sw {
@@ -140,13 +148,32 @@ pub fn rasterise(view: &View, surface: &Surface, ss: usize) -> Foreground {
                 let spe = s0[ch] * l[0] + s1[ch] * l[1] + s2[ch] * l[2];
                 o[ch] += (albedo[ch] * dif + ks * spe) * norm;
             }
-            alpha[(y / ss) * w + x / ss] += norm;
+            let px = (y / ss) * w + x / ss;
+            alpha[px] += norm;
+            let r = surface.textures.region_at(uv);
+            if same[px] == 0 {
+                label[px] = r;
+                same[px] = 1;
+            } else if same[px] != u32::MAX {
+                same[px] = if label[px] == r {
+                    same[px] + 1
+                } else {
+                    u32::MAX
+                };
+            }
         }
     }
+    let full = (ss * ss) as u32;
+    let region = label
+        .iter()
+        .zip(&same)
+        .map(|(&l, &n)| if n == full { l } else { 0 })
+        .collect();
     Foreground {
         width: w,
         height: h,
         rgb,
         alpha,
+        region,
     }
 }

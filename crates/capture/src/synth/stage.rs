@@ -46,6 +46,9 @@ pub struct Shot {
     /// Per camera: the subject's coverage of each pixel (the rasteriser's
     /// alpha, `width * height` values in `[0, 1]`).
     pub coverage: Vec<Vec<f32>>,
+    /// Per camera: the region label of each pixel (the rasteriser's
+    /// `region`: 1 skin, 2 hair, 3 lips, brows and eyes, 0 elsewhere).
+    pub regions: Vec<Vec<u8>>,
 }
 
 /// The prepared stage.
@@ -190,6 +193,7 @@ impl Stage {
         let mut images = Vec::with_capacity(fgs.len());
         let mut backgrounds = Vec::with_capacity(fgs.len());
         let mut coverage = Vec::with_capacity(fgs.len());
+        let mut regions = Vec::with_capacity(fgs.len());
         let shots: Vec<_> = fgs
             .into_par_iter()
             .enumerate()
@@ -207,18 +211,21 @@ impl Stage {
                     to_image(cam.width, cam.height, cam.mono, &img),
                     to_image(cam.width, cam.height, cam.mono, &bg),
                     fg.alpha,
+                    fg.region,
                 )
             })
             .collect();
-        for (i, b, a) in shots {
+        for (i, b, a, r) in shots {
             images.push(i);
             backgrounds.push(b);
             coverage.push(a);
+            regions.push(r);
         }
         Shot {
             images,
             backgrounds,
             coverage,
+            regions,
         }
     }
 }

@@ -12,6 +12,7 @@ use super::head::{self, landmarks};
 use super::noise::{bump, bump3, cellular, fbm, smoothstep};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
+use travatar_core::dataset::regions::Region;
 
 /// Reflectance at one surface point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,6 +23,10 @@ pub struct Material {
     pub specular: f32,
     /// Blinn-Phong exponent.
     pub shininess: f32,
+    /// What the point is, for colour fidelity measures: hair where the
+    /// hair's weight is above one half, a feature where a lip's, brow's or
+    /// eye's is above 0.1, skin elsewhere.
+    pub region: Region,
 }
 
 fn mix3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
@@ -79,6 +84,7 @@ pub fn material(p: Vec3, seed: u32) -> Material {
     }
     let mut spec = 0.035 + 0.02 * broad;
     let mut shininess = 24.0;
+    let mut feature = 0.0f32;
     // Oily T-zone.
     let tzone = bump3(p, Vec3::new(0.0, 45.0, 95.0), Vec3::new(32.0, 30.0, 40.0))
         + bump3(p, Vec3::new(0.0, -10.0, 100.0), Vec3::new(12.0, 30.0, 40.0));
@@ -91,6 +97,7 @@ pub fn material(p: Vec3, seed: u32) -> Material {
     let bottom = m.y - 9.0 * (1.0 - (dx / 21.0).powi(2));
     let lip =
         smoothstep(top + 0.8, top - 0.8, p.y) * smoothstep(bottom - 0.8, bottom + 0.8, p.y) * front;
+    feature = feature.max(lip);
     if lip > 0.0 {
         let tone = scale3([0.46, 0.12, 0.11], 0.9 + 0.2 * fine);
         albedo = mix3(albedo, tone, lip);
@@ -110,6 +117,7 @@ pub fn material(p: Vec3, seed: u32) -> Material {
             * smoothstep(1.0, 0.85, bx.abs())
             * (0.6 + 0.4 * strands)
             * front;
+        feature = feature.max(w);
         albedo = mix3(albedo, [0.05, 0.033, 0.024], w);
         spec = spec * (1.0 - w) + 0.02 * w;
     }
@@ -120,6 +128,7 @@ pub fn material(p: Vec3, seed: u32) -> Material {
         let t = ex / half_w;
         let half_h = 5.8 * (1.0 - t * t).sqrt() * (1.0 - 0.15 * t);
         let inside = smoothstep(half_h + 0.4, half_h - 0.4, ey.abs() + 0.0);
+        feature = feature.max(inside);
         if inside > 0.0 {
             let r = (ex * ex + (ey + 0.3) * (ey + 0.3)).sqrt();
             let sclera = [0.70, 0.64, 0.60];
@@ -157,10 +166,18 @@ pub fn material(p: Vec3, seed: u32) -> Material {
         spec = spec * (1.0 - hair) + 0.05 * strands * hair;
         shininess = shininess * (1.0 - hair) + 12.0 * hair;
     }
+    let region = if hair > 0.5 {
+        Region::Hair
+    } else if feature > 0.1 {
+        Region::Feature
+    } else {
+        Region::Skin
+    };
     Material {
         albedo,
         specular: spec,
         shininess,
+        region,
     }
 }
 
@@ -174,6 +191,8 @@ pub struct Textures {
     pub albedo: Vec<[f32; 3]>,
     /// Specular albedo, row major.
     pub specular: Vec<f32>,
+    /// [`Region`] label per texel, row major.
+    pub region: Vec<u8>,
 }
 
 impl Textures {
@@ -194,7 +213,18 @@ impl Textures {
             size,
             albedo: texels.iter().map(|m| m.albedo).collect(),
             specular: texels.iter().map(|m| m.specular).collect(),
+            region: texels.iter().map(|m| m.region as u8).collect(),
         }
+    }
+
+    /// The [`Region`] label of the texel nearest `uv` (`u` wraps, `v`
+    /// clamps).
+    #[inline]
+    pub fn region_at(&self, uv: Vec2) -> u8 {
+        let n = self.size;
+        let i = ((uv.x * n as f32).floor() as i64).rem_euclid(n as i64) as usize;
+        let j = ((uv.y * n as f32).floor().max(0.0) as usize).min(n - 1);
+        self.region[j * n + i]
     }
 
     /// Bilinear lookup at `uv`: `u` wraps (the seam), `v` clamps.
@@ -242,10 +272,14 @@ mod tests {
         assert!(pupil.albedo[0] < 0.05, "{pupil:?}");
         let crown = material(Vec3::new(0.0, 130.0, -5.0), 1);
         assert!(crown.albedo[0] < 0.15, "{crown:?}");
+        assert_eq!(crown.region, Region::Hair);
+        assert_eq!(lips.region, Region::Feature);
+        assert_eq!(pupil.region, Region::Feature);
         let cheek = material(Vec3::new(55.0, -20.0, 60.0), 1);
         assert!(
             cheek.albedo[0] > 0.3 && cheek.albedo[0] > cheek.albedo[2],
             "{cheek:?}"
         );
+        assert_eq!(cheek.region, Region::Skin);
     }
 }

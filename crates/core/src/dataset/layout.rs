@@ -101,6 +101,16 @@ impl Layout {
             .join(frame_file(index, "png"))
     }
 
+    /// `test/regions/<camera>/<index:06>.png`: which part of the subject
+    /// each pixel of test frame `index` shows (8-bit grey labels;
+    /// [`super::regions`]).
+    pub fn test_regions(&self, camera: &str, index: u64) -> PathBuf {
+        self.dir
+            .join("test/regions")
+            .join(camera)
+            .join(frame_file(index, "png"))
+    }
+
     /// `test/backgrounds/<camera>/<index:06>.<ext>`.
     pub fn test_background(&self, camera: &str, index: u64) -> PathBuf {
         self.dir

@@ -4,10 +4,9 @@
 //! a dataset has none: where the image differs from its background plate,
 //! dilated.
 
+use super::grey8::{read_grey8, write_grey8};
 use crate::imageio::LinearImage;
-use crate::{Error, Result, io};
-use image::codecs::png::{CompressionType, FilterType, PngDecoder, PngEncoder};
-use image::{DynamicImage, ExtendedColorType, ImageEncoder};
+use crate::{Error, Result};
 use std::path::Path;
 
 /// Pixels whose coverage exceeds this count as foreground.
@@ -20,52 +19,24 @@ pub const PLATE_MASK_DILATION: usize = 2;
 /// Writes `coverage` (`width * height` values in `[0, 1]`, row major) as an
 /// 8-bit grey PNG at `path`, atomically.
 pub fn write_mask(path: &Path, width: u32, height: u32, coverage: &[f32]) -> Result<()> {
-    let refuse = |m: String| Error::invalid(format!("refusing to write {}: {m}", path.display()));
-    if coverage.len() as u64 != u64::from(width) * u64::from(height) {
-        return Err(refuse(format!(
-            "{} coverage values for a {width}x{height} mask",
-            coverage.len()
-        )));
-    }
     if let Some(i) = coverage.iter().position(|v| !v.is_finite()) {
-        return Err(refuse(format!("coverage of pixel {i} is not finite")));
+        return Err(Error::invalid(format!(
+            "refusing to write {}: coverage of pixel {i} is not finite",
+            path.display()
+        )));
     }
     let bytes: Vec<u8> = coverage
         .iter()
         .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
         .collect();
-    let mut out = Vec::with_capacity(bytes.len() / 4 + 1024);
-    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive)
-        .write_image(&bytes, width, height, ExtendedColorType::L8)
-        .map_err(|e| refuse(format!("cannot encode PNG: {e}")))?;
-    io::write_atomic(path, &out)
+    write_grey8(path, width, height, &bytes, "mask")
 }
 
 /// Reads the coverage mask at `path`, which must be an 8-bit grey PNG of
 /// `width x height` (the camera's size): `width * height` values in `[0, 1]`.
 pub fn read_mask(path: &Path, width: u32, height: u32) -> Result<Vec<f32>> {
-    let bytes = io::read(path)?;
-    let decoder = PngDecoder::new(std::io::Cursor::new(bytes))
-        .map_err(|e| Error::format(path, format!("not a readable PNG file: {e}")))?;
-    let (w, h) = image::ImageDecoder::dimensions(&decoder);
-    if (w, h) != (width, height) {
-        return Err(Error::format(
-            path,
-            format!("mask is {w}x{h}, the camera is {width}x{height}"),
-        ));
-    }
-    let image = DynamicImage::from_decoder(decoder)
-        .map_err(|e| Error::format(path, format!("cannot decode PNG pixels: {e}")))?;
-    match image {
-        DynamicImage::ImageLuma8(b) => Ok(b.into_raw().iter().map(|&v| v as f32 / 255.0).collect()),
-        other => Err(Error::format(
-            path,
-            format!(
-                "mask PNG is {:?}; expected 8-bit grey (coverage, 255 = subject)",
-                other.color()
-            ),
-        )),
-    }
+    let b = read_grey8(path, width, height, "mask", "coverage, 255 = subject")?;
+    Ok(b.iter().map(|&v| v as f32 / 255.0).collect())
 }
 
 /// The pixels of `coverage` above [`COVERAGE_THRESHOLD`].

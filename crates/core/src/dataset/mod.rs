@@ -23,11 +23,13 @@
 
 mod blendshapes;
 mod cache;
+mod grey8;
 pub mod layout;
 mod manifest;
 pub mod mask;
 mod reader;
 mod records;
+pub mod regions;
 mod validate;
 mod writer;
 

@@ -397,6 +397,20 @@ impl Dataset {
         super::mask::read_mask(&path, cam.width, cam.height).map(Some)
     }
 
+    /// The region map of test frame `index` as `camera` saw it
+    /// (`test/regions/`, labels of [`super::regions::Region`], 0 for none),
+    /// or `None` when the dataset has no region map for it.
+    pub fn test_regions(&self, camera: &str, index: u64) -> Result<Option<Vec<u8>>> {
+        let c = self.camera_index(camera)?;
+        let i = self.test_index(index)?;
+        let path = self.layout.test_regions(camera, i);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let cam = &self.rig.cameras[c];
+        super::regions::read_regions(&path, cam.width, cam.height).map(Some)
+    }
+
     /// The background plate of `camera` for test frame `index`.
     pub fn test_background(&self, camera: &str, index: u64) -> Result<Arc<LinearImage>> {
         let c = self.camera_index(camera)?;

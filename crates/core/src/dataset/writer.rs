@@ -316,6 +316,17 @@ impl DatasetWriter {
         Ok(path)
     }
 
+    /// Writes the region map of test frame `index` as `camera` saw it
+    /// (`test/regions/<camera>/<index:06>.png`; `width * height` labels,
+    /// [`super::regions::Region`] or 0). Region maps are optional; eval
+    /// measures colour fidelity where present.
+    pub fn write_test_regions(&self, camera: &str, index: u64, labels: &[u8]) -> Result<PathBuf> {
+        let path = self.layout.test_regions(camera, index);
+        let (_, cam) = self.camera(camera, &path)?;
+        super::regions::write_regions(&path, cam.width, cam.height, labels)?;
+        Ok(path)
+    }
+
     /// Sets the blendshape weights (written by `finish`, which checks that
     /// there is one row per frame record, in order).
     pub fn set_blendshapes(&mut self, blendshapes: Blendshapes) -> Result<()> {

@@ -12,7 +12,10 @@
 //!   `gaussian_weights=True, data_range=1.0, channel_axis=-1`.
 //! - [`compare`]: all three at once, as evaluation reports them.
 //! - [`to_grey`]: luma of a linear RGB image, for monochrome cameras.
+//! - [`lab_of_linear_rgb`] and [`delta_e_2000`]: a mean colour in CIE
+//!   L*a*b* and the CIEDE2000 difference of two, for colour fidelity.
 
+mod colour;
 mod grey;
 mod pixel;
 mod ssim;
@@ -21,6 +24,7 @@ mod view;
 #[cfg(test)]
 mod tests;
 
+pub use colour::{delta_e_2000, lab_of_linear_rgb};
 pub use grey::{LUMA_WEIGHTS, to_grey};
 pub use pixel::{mae, mse, psnr};
 pub use ssim::{SSIM_WINDOW, ssim};

@@ -1,7 +1,8 @@
 //! Image metrics of an evaluation split, accumulated into their means: per
 //! image MAE, PSNR and SSIM (`travatar_core::metrics::compare`) on the
 //! whole image and on the foreground, the foreground's share of the image,
-//! and SSIM on a crop around the head.
+//! and SSIM on a crop around the head, and the regions' colour
+//! ([`super::colour`]).
 //!
 //! The foreground of an image is the ground truth's mask united with the
 //! pixels where the render's alpha exceeds [`FLOATER_ALPHA`], so a floater
@@ -16,8 +17,19 @@ use travatar_core::dataset::mask::bounding_box;
 use travatar_core::metrics::{ImageView, SSIM_WINDOW, compare, ssim};
 use travatar_core::rig::Camera;
 
+use super::colour::{ColourAccum, RegionColour};
+
 /// Rendered pixels more opaque than this belong to the foreground.
 pub const FLOATER_ALPHA: f32 = 0.01;
+
+/// The pixels the foreground metrics are taken on: the ground-truth mask
+/// united with the render's alpha above [`FLOATER_ALPHA`].
+pub fn foreground(mask: &[bool], alpha: &[f32]) -> Vec<bool> {
+    mask.iter()
+        .zip(alpha)
+        .map(|(&m, &a)| m || a > FLOATER_ALPHA)
+        .collect()
+}
 
 /// The head crop's margin around the mask's box: a tenth of the box's
 /// longer side, at least 4 pixels.
@@ -65,6 +77,10 @@ pub struct SplitMetrics {
     pub images: usize,
     /// Cameras used.
     pub cameras: Vec<String>,
+    /// Mean colour of each region against the ground truth (colour
+    /// cameras of images with region maps; [`super::colour`]), by region.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colour: Option<BTreeMap<String, RegionColour>>,
 }
 
 /// One image pair and what is known of its foreground.
@@ -83,6 +99,9 @@ pub struct Pair<'a> {
     pub mask: &'a [bool],
     /// Where the mask came from.
     pub mask_source: &'a str,
+    /// The ground truth's region map (1 label per pixel), where the dataset
+    /// has one.
+    pub regions: Option<&'a [u8]>,
 }
 
 /// Accumulates per-image metrics.
@@ -100,6 +119,7 @@ pub struct Accum {
     sources: BTreeMap<String, usize>,
     frames: BTreeSet<u64>,
     cameras: BTreeSet<String>,
+    colour: ColourAccum,
 }
 
 fn capped(psnr: f64) -> f64 {
@@ -158,12 +178,7 @@ impl Accum {
         self.whole[0] += m.mae;
         self.whole[1] += capped(m.psnr);
         self.whole[2] += m.ssim;
-        let fg: Vec<bool> = p
-            .mask
-            .iter()
-            .zip(p.alpha)
-            .map(|(&m, &al)| m || al > FLOATER_ALPHA)
-            .collect();
+        let fg = foreground(p.mask, p.alpha);
         let n_fg = fg.iter().filter(|v| **v).count();
         self.fraction += n_fg as f64 / (w * h) as f64;
         if n_fg > 0 {
@@ -195,6 +210,17 @@ impl Accum {
                 self.crop_images += 1;
             }
         }
+        if let Some(r) = p.regions
+            && !p.camera.mono
+        {
+            anyhow::ensure!(
+                r.len() == w * h,
+                "camera {}: {} region labels for {w}x{h} pixels",
+                p.camera.name,
+                r.len()
+            );
+            self.colour.add(p.pred, p.target, r);
+        }
         *self.sources.entry(p.mask_source.to_string()).or_default() += 1;
         self.images += 1;
         self.frames.insert(p.frame);
@@ -223,6 +249,7 @@ impl Accum {
                 frames: self.frames.len(),
                 images: self.images,
                 cameras: self.cameras.iter().cloned().collect(),
+                colour: self.colour.finish(),
             }
         })
     }
@@ -276,6 +303,7 @@ mod tests {
                 target: &target,
                 mask: &mask,
                 mask_source: "coverage",
+                regions: None,
             })
             .unwrap();
             acc.finish().unwrap()

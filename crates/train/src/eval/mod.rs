@@ -9,9 +9,12 @@
 //! ([`crate::infer::target_units`]), its foreground mask is the capture's
 //! coverage where the dataset has one (`test/masks/`) and the plate
 //! difference otherwise ([`travatar_core::dataset::mask`]), and
-//! [`metrics`] compares the two.
+//! [`metrics`] compares the two; where the dataset has region maps
+//! (`test/regions/`), [`colour`] compares the mean colour of the skin and
+//! the hair (CIEDE2000) per relight split.
 
 pub mod avatar;
+pub mod colour;
 pub mod metrics;
 pub mod package;
 pub mod sheet;
@@ -175,8 +178,10 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
     Ok(serde_json::Value::Object(top))
 }
 
-/// The ground truth of one image in camera units and its foreground mask.
-fn truth(
+/// The ground truth of one image in camera units (`[0, 1]`, 3 floats per
+/// pixel) and its foreground mask, with the mask's source (`coverage` or
+/// `plate_difference`): what eval compares a render with.
+pub fn truth(
     ds: &Dataset,
     cam: &Camera,
     index: u64,
@@ -227,6 +232,11 @@ fn score_view<A: Scored>(
     let bg = plate(ds, &cam.name, view.index, view.test)?;
     let pred = avatar.render(prepared, light, cam, view.cam_index, gain, bg.as_deref())?;
     let (gt, mask, source) = truth(ds, cam, view.index, view.test, gain)?;
+    let regions = if view.test {
+        ds.test_regions(&cam.name, view.index)?
+    } else {
+        None
+    };
     let pair = Pair {
         frame: view.index,
         camera: cam,
@@ -235,6 +245,7 @@ fn score_view<A: Scored>(
         target: &gt,
         mask: &mask,
         mask_source: source,
+        regions: regions.as_deref(),
     };
     for acc in into {
         acc.add(&pair)?;
