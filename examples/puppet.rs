@@ -14,10 +14,14 @@
 //! defaults to `assets/clips/synthetic.csv`; `--udp PORT` listens instead
 //! (the app's default port is 11111; point the app's Live Link target at
 //! this machine). `--env` defaults to `assets/env/studio.exr`. Headless (no
-//! window, works on lavapipe): renders `N` frames (default 6) into
-//! `DIR/puppet_0000.png`, ... (default `target/puppet`); with a clip the
-//! frames are spread evenly over it, with UDP each shows the newest packet
-//! when the frame starts (the drive is held while it decodes and renders).
+//! window, works on lavapipe): renders `N` frames (default 6, 640x640)
+//! into `DIR/puppet_0000.png`, ... (default `target/puppet`); with a clip
+//! the frames are spread evenly over its most expressive stretch (a third
+//! of it, at most 4 s: `CsvClip::most_expressive`), with UDP each shows the
+//! newest packet when the frame starts (the drive is held while it decodes
+//! and renders). The camera is framed on the package's template (the bust
+//! fills most of the view) and turns from 20 degrees left to 20 right over
+//! the frames, so that the relighting reads.
 
 mod common;
 #[path = "common/sky.rs"]
@@ -38,6 +42,10 @@ use travatar::{
 };
 
 const NAME: &str = "puppet";
+/// The longest stretch of a clip the headless frames show, seconds.
+const STRETCH_S: f64 = 4.0;
+/// The headless camera's turn either side of the front, radians.
+const ORBIT_YAW: f32 = 0.35;
 const USAGE: &str = " [--csv FILE | --udp PORT] [--env MAP.exr]";
 
 /// Where the face comes from.
@@ -121,8 +129,18 @@ fn sync_skybox(
     {
         env.gain = sky::map_gain(&env.file, model, &mut cache);
     }
+    let display_gain = models
+        .get(&avatar.package)
+        .map_or(1.0, |m| m.manifest.light_scale.display_gain_or_one());
     for (mut skybox, exposure) in &mut cameras {
-        sky::show(&mut skybox, &env.cube, exposure, env.gain, lighting);
+        sky::show(
+            &mut skybox,
+            &env.cube,
+            exposure,
+            env.gain,
+            display_gain,
+            lighting,
+        );
     }
 }
 
@@ -180,31 +198,47 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     let image = capture_target(&mut images, w, h);
     let env = load_environment(&args.env, &mut images)?;
     app.insert_resource(env)
-        .add_systems(Update, sync_skybox)
+        .add_systems(Update, (sky::frame_on_package, sync_skybox).chain())
         .add_systems(PostUpdate, hold_after_packet.after(TravatarSystems::Drive));
     let sink = CaptureSink::default();
     spawn_scene(&mut app, &file, &args.source, Some((image, sink.clone())))?;
     let frames = args.common.frames.max(1);
-    run_headless(app, &args.common, sink, NAME, |world, k| {
-        // A clip is posed by hand: frame k shows clip time k / N of it.
-        let clips = world
-            .query::<&LiveLinkCsvDrive>()
-            .iter(world)
-            .map(|d| d.clip.clone())
-            .collect::<Vec<_>>();
-        let duration = clips
-            .first()
-            .and_then(|c| world.resource::<Assets<LiveLinkClip>>().get(c))
-            .map(|c| c.0.duration());
-        let mut drives = world.query::<&mut LiveLinkCsvDrive>();
-        for mut d in drives.iter_mut(world) {
-            d.playing = false;
-            d.position = duration.unwrap_or(0.0) * k as f64 / frames as f64;
+    // A clip shows its most expressive stretch (a third of it, at most
+    // STRETCH_S), the camera turning slowly about the head so that the
+    // relighting reads.
+    let stretch = match &args.source {
+        Source::Csv(path) => {
+            let clip = CsvClip::load(path, &CsvOptions::default()).map_err(|e| e.to_string())?;
+            Some(clip.most_expressive((clip.duration() / 3.0).min(STRETCH_S)))
         }
-        match duration {
-            Some(_) => {
-                let t = drives.iter(world).next().map_or(0.0, |d| d.position);
-                format!("clip time {t:.2} s")
+        Source::Udp(_) => None,
+    };
+    run_headless(app, &args.common, sink, NAME, |world, k| {
+        let turn = if frames > 1 {
+            k as f32 / (frames - 1) as f32 * 2.0 - 1.0
+        } else {
+            0.0
+        };
+        for (mut orbit, mut transform) in world
+            .query::<(&mut Orbit, &mut Transform)>()
+            .iter_mut(world)
+        {
+            orbit.yaw = ORBIT_YAW * turn;
+            *transform = orbit.transform();
+        }
+        match stretch {
+            Some((a, b)) => {
+                // A clip is posed by hand: frame k shows clip time
+                // a + (b - a) k / N.
+                let t = a + (b - a) * k as f64 / frames as f64;
+                for mut d in world.query::<&mut LiveLinkCsvDrive>().iter_mut(world) {
+                    d.playing = false;
+                    d.position = t;
+                }
+                format!(
+                    "clip time {t:.2} s, yaw {:.0} degrees",
+                    (ORBIT_YAW * turn).to_degrees()
+                )
             }
             None => {
                 // The next update applies the newest packet, then holds it.
@@ -256,7 +290,13 @@ fn run_window(args: &PuppetArgs) -> Result<(), String> {
     )?;
     app.insert_resource(env).add_systems(
         Update,
-        (common::orbit_keys, sync_skybox, orbit_camera).chain(),
+        (
+            sky::frame_on_package,
+            common::orbit_keys,
+            sync_skybox,
+            orbit_camera,
+        )
+            .chain(),
     );
     spawn_scene(&mut app, &file, &args.source, None)?;
     app.run();

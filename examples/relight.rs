@@ -77,12 +77,16 @@ fn sync_skybox(
     {
         envs.gains[k] = sky::map_gain(&envs.files[k], model, &mut cache);
     }
+    let display_gain = models
+        .get(&avatar.package)
+        .map_or(1.0, |m| m.manifest.light_scale.display_gain_or_one());
     for (mut skybox, exposure, orbit, mut transform) in &mut cameras {
         sky::show(
             &mut skybox,
             &envs.cubes[k],
             exposure,
             envs.gains[k],
+            display_gain,
             lighting,
         );
         // The avatar's lighting follows the skybox's turn.
@@ -149,7 +153,8 @@ fn main() -> ExitCode {
         let mut images = app.world_mut().resource_mut::<Assets<Image>>();
         let image = capture_target(&mut images, w, h);
         let envs = load_environments(&mut images)?;
-        app.insert_resource(envs).add_systems(Update, sync_skybox);
+        app.insert_resource(envs)
+            .add_systems(Update, (sky::frame_on_package, sync_skybox).chain());
         let sink = CaptureSink::default();
         spawn_scene(&mut app, &file, Some((image, sink.clone())));
         let frames = args.frames.max(1);
@@ -182,8 +187,10 @@ fn run_window(dir: &Path, file: &str) -> Result<(), String> {
     }))
     .add_plugins(travatar::TravatarPlugin);
     let envs = load_environments(&mut app.world_mut().resource_mut::<Assets<Image>>())?;
-    app.insert_resource(envs)
-        .add_systems(Update, (keys, common::orbit_keys, sync_skybox).chain());
+    app.insert_resource(envs).add_systems(
+        Update,
+        (keys, sky::frame_on_package, common::orbit_keys, sync_skybox).chain(),
+    );
     spawn_scene(&mut app, file, None);
     app.run();
     Ok(())

@@ -110,6 +110,18 @@ impl AvatarPackage {
         self.manifest.config.volradius_mm
     }
 
+    /// The template's box `(min, max)` in metres relative to the avatar
+    /// entity (the package's template is centred on the model's origin),
+    /// for framing a camera on the avatar; `None` for an empty template.
+    pub fn template_bounds_m(&self) -> Option<(Vec3, Vec3)> {
+        let p = &self.template.positions;
+        let first = *p.first()?;
+        let (lo, hi) = p
+            .iter()
+            .fold((first, first), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        Some((lo * crate::coords::MM_TO_M, hi * crate::coords::MM_TO_M))
+    }
+
     /// The rig's light directions (unit, world frame of the data, rig order).
     pub fn light_directions(&self) -> Vec<bevy::math::DVec3> {
         self.manifest

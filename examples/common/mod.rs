@@ -48,7 +48,7 @@ impl Args {
             headless: false,
             frames: 6,
             out: PathBuf::from(format!("target/{name}")),
-            size: (320, 320),
+            size: (640, 640),
         };
         let mut it = args.into_iter();
         while let Some(arg) = it.next() {
@@ -65,7 +65,7 @@ impl Args {
                     let v = value("--size")?;
                     let (w, h) = v
                         .split_once('x')
-                        .ok_or(format!("--size {v}: expected WxH, e.g. 320x320"))?;
+                        .ok_or(format!("--size {v}: expected WxH, e.g. 640x640"))?;
                     a.size = (
                         w.parse().map_err(|e| format!("--size {v}: {e}"))?,
                         h.parse().map_err(|e| format!("--size {v}: {e}"))?,

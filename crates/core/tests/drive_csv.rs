@@ -77,6 +77,27 @@ mod drive {
     }
 
     #[test]
+    fn the_most_expressive_window_is_where_the_weights_are_largest() {
+        // Six rows: quiet, quiet, loud, loud, quiet, quiet.
+        let bases = [0.0, 0.0, 0.5, 0.6, 0.0, 0.1];
+        let mut text = header();
+        for (k, b) in bases.iter().enumerate() {
+            text.push('\n');
+            text.push_str(&row(&format!("10:00:00:{k:02}.000"), *b));
+        }
+        let clip = parse(&text);
+        let step = 1.0 / clip.fps();
+        let (a, b) = clip.most_expressive(2.0 * step);
+        let t2 = clip.frames()[2].time;
+        assert!(
+            (a - t2).abs() < 1e-9 && (b - (t2 + 2.0 * step)).abs() < 1e-9,
+            "{a} {b}"
+        );
+        // A window longer than the clip is the clip.
+        assert_eq!(clip.most_expressive(10.0), (0.0, clip.duration()));
+    }
+
+    #[test]
     fn fps_inference() {
         assert_eq!(infer_fps(59), 60.0);
         assert_eq!(infer_fps(58), 60.0); // every other frame of 60

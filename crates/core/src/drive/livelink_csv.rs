@@ -579,6 +579,30 @@ impl CsvClip {
         &self.warnings
     }
 
+    /// The clip-time window `(start, end)` of length `seconds` (the whole
+    /// clip when it is shorter) whose rows have the largest mean total
+    /// blendshape weight: where the face moves most, for a demo to show.
+    /// The earliest such window wins a tie.
+    pub fn most_expressive(&self, seconds: f64) -> (f64, f64) {
+        let d = self.duration();
+        if !(seconds.is_finite() && seconds > 0.0) || seconds >= d {
+            return (0.0, d);
+        }
+        let n = ((seconds * self.fps).round() as usize).clamp(1, self.frames.len());
+        let total = |f: &BlendshapeFrame| f.weights.iter().map(|&w| f64::from(w)).sum::<f64>();
+        let sums: Vec<f64> = self.frames.iter().map(total).collect();
+        let mut window: f64 = sums[..n].iter().sum();
+        let (mut best, mut at) = (window, 0usize);
+        for i in n..sums.len() {
+            window += sums[i] - sums[i - n];
+            if window > best + 1e-9 {
+                (best, at) = (window, i + 1 - n);
+            }
+        }
+        let start = self.frames[at].time;
+        (start, (start + seconds).min(d))
+    }
+
     /// Length in seconds: the last row's time plus one frame (`1 / fps`).
     pub fn duration(&self) -> f64 {
         self.frames.last().map_or(0.0, |f| f.time) + 1.0 / self.fps
