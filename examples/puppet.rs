@@ -46,7 +46,7 @@ const NAME: &str = "puppet";
 const STRETCH_S: f64 = 4.0;
 /// The headless camera's turn either side of the front, radians.
 const ORBIT_YAW: f32 = 0.35;
-const USAGE: &str = " [--csv FILE | --udp PORT] [--env MAP.exr]";
+const USAGE: &str = " [--csv FILE | --udp PORT] [--env MAP.exr] [--screenshot PNG]";
 
 /// Where the face comes from.
 #[derive(Clone, Debug, PartialEq)]
@@ -65,6 +65,9 @@ pub struct PuppetArgs {
     pub source: Source,
     /// The environment map.
     pub env: PathBuf,
+    /// Window mode: write a screenshot here once the avatar shows its
+    /// decoded frame, then exit.
+    pub screenshot: Option<PathBuf>,
 }
 
 impl PuppetArgs {
@@ -72,6 +75,7 @@ impl PuppetArgs {
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<PuppetArgs, String> {
         let mut source = Source::Csv(sky::root().join("assets/clips/synthetic.csv"));
         let mut env = sky::root().join("assets/env/studio.exr");
+        let mut screenshot = None;
         let mut rest = Vec::new();
         let mut it = args.into_iter();
         while let Some(arg) = it.next() {
@@ -85,6 +89,7 @@ impl PuppetArgs {
                     })?);
                 }
                 "--env" => env = PathBuf::from(value("--env")?),
+                "--screenshot" => screenshot = Some(PathBuf::from(value("--screenshot")?)),
                 _ => rest.push(arg),
             }
         }
@@ -92,6 +97,7 @@ impl PuppetArgs {
             common: Args::parse_from(NAME, rest, USAGE)?,
             source,
             env,
+            screenshot,
         })
     }
 }
@@ -299,8 +305,76 @@ fn run_window(args: &PuppetArgs) -> Result<(), String> {
             .chain(),
     );
     spawn_scene(&mut app, &file, &args.source, None)?;
-    app.run();
-    Ok(())
+    if let Some(path) = &args.screenshot {
+        app.insert_resource(ScreenshotTo {
+            path: path.clone(),
+            asked: false,
+        })
+        .add_systems(Last, screenshot_when_decoded);
+    }
+    match app.run() {
+        AppExit::Success => Ok(()),
+        AppExit::Error(code) => Err(format!("the app exited with code {code}")),
+    }
+}
+
+/// `--screenshot`: where to write the window's picture.
+#[cfg(feature = "window")]
+#[derive(Resource)]
+struct ScreenshotTo {
+    path: PathBuf,
+    asked: bool,
+}
+
+/// Once the avatar shows a decoded frame (the clip plays on, so its inputs
+/// keep changing), asks for a screenshot of the window; its observer
+/// writes it and exits the app.
+#[cfg(feature = "window")]
+fn screenshot_when_decoded(
+    mut commands: Commands,
+    mut to: ResMut<ScreenshotTo>,
+    avatars: Query<&travatar::DecodeState>,
+) {
+    use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
+    if to.asked || !avatars.iter().any(|s| s.decodes > 0) {
+        return;
+    }
+    to.asked = true;
+    let path = to.path.clone();
+    commands.spawn(Screenshot::primary_window()).observe(
+        move |shot: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
+            let written = shot
+                .image
+                .clone()
+                .try_into_dynamic()
+                .map_err(|e| e.to_string())
+                .and_then(|img| {
+                    let tmp = path.with_extension("png.tmp");
+                    img.to_rgb8()
+                        .save_with_format(
+                            &tmp,
+                            bevy::image::ImageFormat::Png
+                                .as_image_crate_format()
+                                .expect("png"),
+                        )
+                        .map_err(|e| e.to_string())?;
+                    std::fs::rename(&tmp, &path).map_err(|e| e.to_string())
+                });
+            match written {
+                Ok(()) => {
+                    println!("screenshot {}", path.display());
+                    exit.write(AppExit::Success);
+                }
+                Err(e) => {
+                    eprintln!(
+                        "{NAME}: cannot write the screenshot {}: {e}",
+                        path.display()
+                    );
+                    exit.write(AppExit::error());
+                }
+            }
+        },
+    );
 }
 
 /// The camera follows its orbit (arrow keys, `W`/`S`).

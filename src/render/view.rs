@@ -229,10 +229,12 @@ pub fn prepare_march_bind_groups(
             &cache.get_bind_group_layout(&pipelines.view_layout[pipeline.multisampled as usize]),
             &BindGroupEntries::sequential((binding.clone(), depth.view())),
         );
+        // A view that lost its target this frame (a closing window) kept
+        // last frame's pending draws, whose tile buffers are gone: skip them.
         let draws = pending
             .iter()
-            .map(|d| {
-                let t = &tiles.0[&(view_entity, d.avatar)];
+            .filter_map(|d| {
+                let t = tiles.0.get(&(view_entity, d.avatar))?;
                 let bin_group = device.create_bind_group(
                     "travatar_bin_bind_group",
                     &cache.get_bind_group_layout(&pipelines.bin_layout),
@@ -252,14 +254,14 @@ pub fn prepare_march_bind_groups(
                         t.list.as_entire_binding(),
                     )),
                 );
-                AvatarDraw {
+                Some(AvatarDraw {
                     avatar: d.avatar,
                     offset: d.offset,
                     bin_group,
                     tiles_group,
                     counts: t.counts.clone(),
                     n_prim: d.n_prim,
-                }
+                })
             })
             .collect();
         commands.entity(view_entity).insert(ViewAvatarDraws {

@@ -4,7 +4,9 @@
 //!   installs what is missing where it can (Debian packages as root; the ONNX
 //!   Runtime library from PyPI's `onnxruntime` wheel into `target/onnxruntime/`),
 //!   says exactly what to install where it cannot, then runs the whole suite
-//!   (`cargo test --workspace ARGS...`).
+//!   (`cargo test --workspace ARGS...`), then the windowed check
+//!   (`windowed.rs`: the puppet example in a window under Xvfb, its
+//!   screenshot showing the avatar).
 //! - `cargo xtask demo [--headless] [--out DIR] [--frames N]`: the main job on
 //!   the shipped default (the demo avatar relit by each shipped map and
 //!   animated by the shipped clip; PNGs and a contact sheet where there is no
@@ -22,6 +24,7 @@ mod demo;
 mod fuzz;
 mod layers;
 mod setup;
+mod windowed;
 
 use std::process::ExitCode;
 

@@ -11,6 +11,17 @@ const ORT_VERSION: &str = "1.31.1";
 /// software driver (lavapipe).
 const APT_PACKAGES: &[&str] = &["libvulkan1", "mesa-vulkan-drivers"];
 
+/// Debian packages of the windowed check (`windowed.rs`): a virtual X
+/// server and the X11 libraries winit loads at run time.
+pub const WINDOW_PACKAGES: &[&str] = &[
+    "xvfb",
+    "xauth",
+    "libxkbcommon-x11-0",
+    "libxcursor1",
+    "libxrandr2",
+    "libxi6",
+];
+
 /// What the set-up found or installed.
 pub struct Setup {
     /// Path of `libonnxruntime.so.*`.
@@ -34,7 +45,12 @@ pub fn target_dir() -> PathBuf {
 
 /// Installs what is missing, or says exactly what to install.
 pub fn install() -> Result<Setup> {
-    install_apt()?;
+    if let Some(missing) = install_apt(APT_PACKAGES)? {
+        bail!(
+            "missing Debian packages: run `sudo apt-get install -y {}`, then run this again",
+            missing.join(" ")
+        );
+    }
     let onnxruntime = install_onnxruntime()?;
     eprintln!("xtask: ONNX Runtime library: {}", onnxruntime.display());
     Ok(Setup { onnxruntime })
@@ -54,7 +70,7 @@ pub fn test(args: &[String]) -> Result<()> {
     if !status.success() {
         bail!("the test suite failed ({status})");
     }
-    Ok(())
+    crate::windowed::check(&setup)
 }
 
 /// Environment shared by every job: the ONNX Runtime library for ort's
@@ -92,7 +108,10 @@ fn dpkg_installed(pkg: &str) -> bool {
         .unwrap_or(false)
 }
 
-fn install_apt() -> Result<()> {
+/// Installs those of `packages` that are missing when root; `Some(missing)`
+/// when some are missing and this is not root (nothing is installed), `None`
+/// when all are there (or this is not a Debian system, said once).
+pub fn install_apt(packages: &[&str]) -> Result<Option<Vec<String>>> {
     if Command::new("dpkg-query")
         .arg("--version")
         .output()
@@ -102,21 +121,18 @@ fn install_apt() -> Result<()> {
             "xtask: not a Debian system: make sure the Vulkan loader and a Vulkan driver \
              (Mesa's lavapipe for software rendering) are installed"
         );
-        return Ok(());
+        return Ok(None);
     }
-    let missing: Vec<&str> = APT_PACKAGES
+    let missing: Vec<&str> = packages
         .iter()
         .copied()
         .filter(|p| !dpkg_installed(p))
         .collect();
     if missing.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
     if !is_root() {
-        bail!(
-            "missing Debian packages: run `sudo apt-get install -y {}`, then run this again",
-            missing.join(" ")
-        );
+        return Ok(Some(missing.iter().map(|s| s.to_string()).collect()));
     }
     eprintln!("xtask: installing {}", missing.join(" "));
     let update = Command::new("apt-get")
@@ -138,7 +154,7 @@ fn install_apt() -> Result<()> {
     if !status.success() {
         bail!("apt-get install {} failed", missing.join(" "));
     }
-    Ok(())
+    Ok(None)
 }
 
 /// The ONNX Runtime shared library, taken from PyPI's `onnxruntime` wheel into
