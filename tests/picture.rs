@@ -46,6 +46,7 @@ fn package() -> (PathBuf, PathBuf) {
         warmup: 0,
         lr_schedule: ScheduleKind::Cosine,
         lr_decay_iters: None,
+        ambient_fade: 0.0,
         ray_focus: 0.8,
         l1_rays: L1Rays::All,
         view_frame: ViewFrame::Head,

@@ -63,6 +63,15 @@ pub struct LossWeights {
     /// the avatar went transparent within 1000 iterations.
     #[serde(default)]
     pub pose: f64,
+    /// Light positivity (not in the paper): the appearance decoder's
+    /// response to each single light is pushed to be non-negative
+    /// (`travatar_train::loss::positivity`). 0 (every preset) is the
+    /// paper's objective; `fit --weight positivity=1` turns it on. Why it
+    /// exists: the demo avatar's single-light responses went negative where
+    /// the capture's patterns cancelled them (docs/fidelity.md); why it is
+    /// not on by default: it doubles a small-preset step's time.
+    #[serde(default)]
+    pub positivity: f64,
 }
 
 impl LossWeights {
@@ -79,6 +88,7 @@ impl LossWeights {
             volume: 0.01,
             kld: 0.001,
             pose: 0.0,
+            positivity: 0.0,
         }
     }
 

@@ -55,7 +55,7 @@ enum Command {
         #[arg(long)]
         lr: Option<f64>,
         /// Override a loss weight of the preset, NAME=VALUE (l1, vgg, gan,
-        /// laplacian, prim_rt, volume, kld, pose); repeatable; new runs only.
+        /// laplacian, prim_rt, volume, kld, pose, positivity); repeatable; new runs only.
         #[arg(long = "weight", value_name = "NAME=VALUE")]
         weights: Vec<String>,
         /// Iterations at the start in which only the appearance, colour
@@ -83,6 +83,11 @@ enum Command {
         /// world axes (runs before this option).
         #[arg(long, value_enum, default_value_t = ViewFrameArg::Head)]
         view_frame: ViewFrameArg,
+        /// A new run fades the appearance decoder's ambient term from the end
+        /// of --warmup to 0 at this fraction of --iters (0: keep the term, as
+        /// runs before this option did).
+        #[arg(long, default_value_t = 0.0)]
+        ambient_fade: f64,
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
@@ -235,6 +240,7 @@ fn run() -> anyhow::Result<i32> {
             warmup,
             lr_schedule,
             lr_decay_iters,
+            ambient_fade,
             ray_focus,
             l1_rays,
             view_frame,
@@ -289,6 +295,7 @@ fn run() -> anyhow::Result<i32> {
                 warmup,
                 lr_schedule,
                 lr_decay_iters,
+                ambient_fade,
                 ray_focus,
                 l1_rays,
                 view_frame: match view_frame {

@@ -352,6 +352,7 @@ fn total_applies_the_config_weights_and_skips_zero_ones() {
         volume: 0.0,
         kld: 0.0,
         pose: 0.0,
+        positivity: 0.0,
     };
     let t = total_loss(&off, &set, None, inputs);
     assert!(t.named().is_empty() && t.total_value == 0.0);
@@ -373,6 +374,7 @@ fn total_clips_rendered_rays() {
         volume: 0.0,
         kld: 0.0,
         pose: 0.0,
+        positivity: 0.0,
     };
     let inputs = |p: Tensor<2>| LossInputs {
         outputs: &out,

@@ -196,12 +196,13 @@ fn appearance(
     let a = &model.appearance;
     let slope = LEAKY_SLOPE;
     let c0 = a.c0 as i64;
-    // A * mean(l): the mean as a MatMul with a constant column (linear in l).
+    // w A * mean(l): the mean as a MatMul with a constant column (linear in
+    // l), the ambient weight of the checkpoint's iteration baked into A.
     let n = a.n_lights;
     let column = g.constant(&[n, 1], &vec![1.0 / n as f32; n]);
     let mean = g.matmul(light, column);
     let mean = g.reshape(mean, &[0, 1, 1, 1]);
-    let albedo = weight(g, "appearance.base", a.base.val())?;
+    let albedo = weight(g, "appearance.base", a.base.val().mul_scalar(a.ambient))?;
     let base = g.mul(albedo, mean);
     let slab = match &a.light_fc {
         Some(light_fc) => {

@@ -12,6 +12,7 @@
 //! | KL divergence | [`kld`] | 0.001 | encoder `mu`, `log sigma` |
 //! | lighting consistency (`nl-lcl` only) | [`consistency`] | 1 | appearance slab |
 //! | known head pose (not the paper's; datasets with poses) | `train::objective` | 100 | encoder pose |
+//! | light positivity (not the paper's; `--weight positivity=1`) | [`positivity`] | 0 | appearance slab under single lights |
 //!
 //! Every term is a plain function (or a struct holding the constants it
 //! precomputes) returning a scalar tensor `[1]` that gradients flow through.
@@ -25,6 +26,7 @@ pub mod gan;
 pub mod kld;
 pub mod laplacian;
 pub mod photometric;
+pub mod positivity;
 pub mod primitive;
 pub mod total;
 pub mod vgg;
@@ -36,6 +38,7 @@ pub use gan::{
 pub use kld::kld_loss;
 pub use laplacian::{LaplacianConfig, LaplacianLoss, ProjectionBasis, SparseRows, unpose};
 pub use photometric::{clip_rendered, grey_images, l1_loss, mono_per_ray, to_grey};
+pub use positivity::light_positivity;
 pub use primitive::{
     PrimitiveRtConfig, RtForm, VolumeReduction, mask_weights, primitive_face_weight,
     primitive_rt_loss, volume_loss,

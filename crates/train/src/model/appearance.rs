@@ -11,13 +11,16 @@
 //! linear branch (l; no bias, no activation):
 //!   F_lin^0      = Linear_nobias(l) -> [C_0, 4, 4]
 //!   F_lin^{i+1}  = ConvT_nobias(F_lin^i * (F_nlin^i + 1))     i = 0 .. n-1
-//! rgb slab       = s (0.25 F_lin^n + A * mean(l))   [3 m, k m, k m]
+//! rgb slab       = s (0.25 F_lin^n + w A * mean(l))   [3 m, k m, k m]
 //! ```
 //!
 //! `A` (`base`, one value per slab pixel and channel, starting at 1) is an
 //! albedo-like term times the mean light intensity, and `s`
 //! (`AvatarConfig::radiance_per_light`, measured from the capture) a
-//! constant scale: both keep the output linear in `l` with no bias. They
+//! constant scale, and `w` the term's weight, which a new run fades to 0
+//! (`crate::run::ambient`: the term answers every light vector of the same
+//! total alike, an ambient shortcut): all keep the output linear in `l`
+//! with no bias. They
 //! make the avatar start lit with the capture's brightness rather than
 //! black: with the branch's zero-mean initial output alone the render
 //! started dark, and the fastest way down the photometric loss was then to
@@ -105,6 +108,9 @@ pub struct AppearanceDecoder {
     pub base: Param<Tensor<4>>,
     /// `s`, the constant output scale.
     pub radiance: f32,
+    /// The weight of the `A mean(l)` term (1 at the start of a run; a run's
+    /// `ambient_fade` sets it per iteration, `crate::run::ambient`).
+    pub ambient: f32,
 }
 
 impl AppearanceDecoderConfig {
@@ -149,6 +155,7 @@ impl AppearanceDecoderConfig {
                 n_lights: self.n_lights,
                 base: base.clone(),
                 radiance: self.radiance,
+                ambient: 1.0,
             },
             AppearanceVariant::Nl => AppearanceDecoder {
                 fc: LinearConfig::new(self.z_dim + VIEW_DIM + self.n_lights, c0 * 16).init(device),
@@ -160,6 +167,7 @@ impl AppearanceDecoderConfig {
                 n_lights: self.n_lights,
                 base: base.clone(),
                 radiance: self.radiance,
+                ambient: 1.0,
             },
         }
     }
@@ -171,11 +179,11 @@ impl AppearanceDecoder {
         self.light_fc.is_some()
     }
 
-    /// `A * mean(l)`, `[B, 3 m, k m, k m]`.
+    /// `ambient * A * mean(l)`, `[B, 3 m, k m, k m]`.
     fn base_term(&self, light: Tensor<2>) -> Tensor<4> {
         let [b, _] = light.dims();
         let mean = light.mean_dim(1).reshape([b, 1, 1, 1]);
-        self.base.val() * mean
+        self.base.val().mul_scalar(self.ambient) * mean
     }
 
     /// The RGB slab `[B, 3 m, k m, k m]` for `z [B, z_dim]`, the light vector

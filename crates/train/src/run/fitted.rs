@@ -10,7 +10,7 @@ use burn::prelude::*;
 use burn::store::ModuleRecord;
 use travatar_core::dataset::Dataset;
 
-use super::{RunInfo, files};
+use super::{AmbientFade, RunInfo, files};
 use crate::checkpoint::Checkpoint;
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
@@ -87,7 +87,11 @@ pub fn load_checkpoint(
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
         .collect();
-    let model = model.with_template(Tensor::from_data(TensorData::new(tv, [n, 3]), device));
+    let mut model = model.with_template(Tensor::from_data(TensorData::new(tv, [n, 3]), device));
+    // The ambient term's weight is not a parameter: it is the run's fade at
+    // the checkpoint's iteration.
+    model.appearance.ambient =
+        AmbientFade::weight_of(info.ambient_fade.as_ref(), ckpt.meta.iteration);
     let optim = AdamConfig::new().init();
     let optim = match ckpt.blob("optimizer") {
         Some(b) => {

@@ -17,6 +17,7 @@
 //!   .lock            while a fit runs: its process id (lock::RunLock)
 //! ```
 
+pub mod ambient;
 pub mod fitted;
 pub mod lock;
 pub mod sampling;
@@ -31,6 +32,7 @@ use travatar_core::config::AvatarConfig;
 use crate::checkpoint::DatasetFingerprint;
 use crate::model::ViewFrame;
 
+pub use ambient::AmbientFade;
 pub use fitted::{FittedRun, load_checkpoint, open_fitted};
 pub use lock::RunLock;
 pub use sampling::{L1Rays, RaySampling};
@@ -174,6 +176,10 @@ pub struct RunInfo {
     /// written before it: world axes; new runs: the head's frame).
     #[serde(default)]
     pub view_frame: ViewFrame,
+    /// The fade of the appearance decoder's ambient term (absent in runs
+    /// written before it: the term stays; [`ambient`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ambient_fade: Option<AmbientFade>,
 }
 
 /// Current version of run.json.

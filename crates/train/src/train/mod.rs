@@ -46,7 +46,7 @@ use travatar_core::dataset::Dataset;
 
 use crate::checkpoint::Checkpoint;
 use crate::model::AvatarModel;
-use crate::run::{L1Rays, ScheduleKind, files};
+use crate::run::{AmbientFade, L1Rays, ScheduleKind, files};
 
 pub use objective::{Objective, StepLog};
 pub use state::{RunState, make_checkpoint, new_run, resume_run};
@@ -81,6 +81,9 @@ pub struct FitOptions {
     pub lr_schedule: ScheduleKind,
     /// The iterations a new run's cosine schedule spans (`None`: `iters`).
     pub lr_decay_iters: Option<u64>,
+    /// A new run fades the ambient term from `warmup` to 0 at this fraction
+    /// of `iters` (0: keeps it; [`crate::run::ambient`]).
+    pub ambient_fade: f64,
     /// The share of a new run's rays drawn on the head (0: uniform).
     pub ray_focus: f32,
     /// The rays a new run's L1 compares.
@@ -251,6 +254,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             break;
         }
         let ts = Instant::now();
+        model.appearance.ambient = AmbientFade::weight_of(info.ambient_fade.as_ref(), it);
         let batch = sampler.batch(it);
         let (loss, mut row) = match objective.loss(&model, &batch) {
             Err(e) if opts.skip_non_finite && e.is::<objective::NonFiniteStep>() => {

@@ -35,7 +35,7 @@ use crate::infer::{Placement, view_direction};
 use crate::loss::{
     GanKind, LaplacianConfig, LaplacianLoss, LossInputs, LossSet, PatchDiscriminator,
     PatchDiscriminatorConfig, PatchPair, RayPair, VggLoss, VggLossConfig, discriminator_loss,
-    lighting_consistency, mask_weights, primitive_face_weight, total_loss,
+    light_positivity, lighting_consistency, mask_weights, primitive_face_weight, total_loss,
 };
 use crate::model::AvatarOutputs;
 use crate::model::{AvatarInputs, AvatarModel, LightInput, ViewFrame};
@@ -66,6 +66,10 @@ impl StepLog {
 /// Weight of the `nl-lcl` variant's lighting-consistency term (in L1's
 /// units; the paper gives none).
 pub const LCL_WEIGHT: f64 = 1.0;
+
+/// Single lights drawn per step for the light-positivity term
+/// ([`crate::loss::positivity`]).
+pub const POSITIVITY_LIGHTS: usize = 2;
 
 /// The default patch side for images of `w x h`: the largest power of two
 /// at most half the smaller side, capped at 64; 0 (no patches) below 16.
@@ -167,13 +171,7 @@ impl Objective {
         // L1 in the paper's 0..255 units is 255 x their difference. The
         // lighting-consistency term compares raw radiance: 255 x the mean
         // gain brings it to the same units.
-        let gains: Vec<f32> = info
-            .train_cameras
-            .iter()
-            .map(|n| ds.manifest().gain_of(n))
-            .collect();
-        let mean_gain = gains.iter().sum::<f32>() / gains.len().max(1) as f32;
-        let radiance_scale = 255.0 * mean_gain;
+        let radiance_scale = 255.0 * ds.manifest().mean_gain(&info.train_cameras);
         let set = LossSet {
             vgg,
             laplacian,
@@ -230,6 +228,9 @@ impl Objective {
         let lcl = info.variant == Variant::NlLcl.name();
         if lcl {
             names.push("lcl");
+        }
+        if c.loss.positivity > 0.0 {
+            names.push("positivity");
         }
         if disc.is_some() {
             names.push("discriminator");
@@ -548,6 +549,24 @@ impl Objective {
             total = total + l.mul_scalar(LCL_WEIGHT);
             total_value += LCL_WEIGHT * v as f64;
             named.push(("lcl", v));
+        }
+        if self.weights.positivity > 0.0 {
+            let (_, views) = step_inputs.clone();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x905);
+            let lights: Vec<usize> = (0..POSITIVITY_LIGHTS)
+                .map(|_| rng.random_range(0..nl))
+                .collect();
+            let l = light_positivity(
+                &model.appearance,
+                out.z.clone(),
+                views,
+                &lights,
+                self.radiance_scale,
+            );
+            let v = l.clone().into_scalar::<f32>();
+            total = total + l.mul_scalar(self.weights.positivity);
+            total_value += self.weights.positivity * v as f64;
+            named.push(("positivity", v));
         }
         if !total_value.is_finite() {
             let term = named

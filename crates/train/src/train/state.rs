@@ -17,8 +17,8 @@ use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::model::{AvatarModel, AvatarModelConfig};
 use crate::run::{
-    LrSchedule, RUN_VERSION, RaySampling, RunInfo, RunLock, ScheduleKind, TwoStage, files,
-    load_checkpoint, remove_stale_temp_files,
+    AmbientFade, LrSchedule, RUN_VERSION, RaySampling, RunInfo, RunLock, ScheduleKind, TwoStage,
+    files, load_checkpoint, remove_stale_temp_files,
 };
 
 fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarConfig> {
@@ -33,6 +33,22 @@ fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarCo
     }
     c.validate()?;
     Ok(c)
+}
+
+/// The ambient fade a new run asks for (`--ambient-fade`), checked.
+fn ambient_fade(opts: &FitOptions) -> Result<Option<AmbientFade>> {
+    let f = opts.ambient_fade;
+    if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
+        bail!("--ambient-fade {f}: expected a fraction of --iters in [0, 1] (0: keep the term)");
+    }
+    if f == 0.0 {
+        return Ok(None);
+    }
+    let to = ((f * opts.iters as f64).round() as u64).max(opts.warmup + 1);
+    Ok(Some(AmbientFade {
+        from: opts.warmup,
+        to,
+    }))
 }
 
 /// Applies one `NAME=VALUE` override of `--weight`.
@@ -55,8 +71,9 @@ fn set_weight(w: &mut LossWeights, spec: &str) -> Result<()> {
         "volume" => &mut w.volume,
         "kld" => &mut w.kld,
         "pose" => &mut w.pose,
+        "positivity" => &mut w.positivity,
         other => bail!(
-            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume, kld or pose)"
+            "--weight {spec:?}: unknown loss {other:?} (expected l1, vgg, gan, laplacian, prim_rt, volume, kld, pose or positivity)"
         ),
     };
     *slot = v;
@@ -211,6 +228,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         },
         sampling: RaySampling::new(opts.ray_focus, opts.l1_rays),
         view_frame: opts.view_frame,
+        ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
