@@ -10,7 +10,8 @@
 //!
 //! Prints the mean and largest difference of plugin and eval on the head
 //! (8-bit units), and each picture's mean head colour; writes ground truth
-//! | eval | plugin as one sRGB PNG.
+//! | eval | plugin as one sRGB PNG; exits non-zero when plugin and eval
+//! differ by 1/255 or more on average.
 
 #[path = "common/picture.rs"]
 mod picture;

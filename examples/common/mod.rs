@@ -9,6 +9,10 @@ use std::time::{Duration, Instant};
 use travatar::headless::{CaptureSink, finish_plugins};
 use travatar::{Avatar, AvatarPackage, DecodeState};
 
+/// Updates in a row that must show the current decode before a frame is
+/// kept (see [`run_headless`]).
+pub const SETTLED_UPDATES: u32 = 2;
+
 /// Where `cargo xtask demo` exports its avatar.
 pub const DEFAULT_PACKAGE: &str = "assets/demo/avatar.travatar";
 
@@ -123,6 +127,10 @@ pub fn run_headless(
     for k in 0..args.frames {
         let what = setup(app.world_mut(), k);
         let t0 = Instant::now();
+        // Updates in a row whose inputs were already decoded: the first
+        // frame after a decode lands can still be read back blank (seen
+        // under lavapipe), so a frame counts from the second such update.
+        let mut settled = 0u32;
         let frame = loop {
             app.update();
             let captured = sink.take();
@@ -152,8 +160,9 @@ pub fn run_headless(
                 eprintln!("cannot decode the avatar ({why}): the frames show the scene only");
                 warned = true;
             }
+            settled = if done { settled + 1 } else { 0 };
             if let Some(f) = captured
-                && (done || no_decoder.is_some())
+                && ((settled >= SETTLED_UPDATES && f.avatar_draws > 0) || no_decoder.is_some())
             {
                 break f;
             }

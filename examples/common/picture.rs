@@ -212,6 +212,10 @@ pub fn one_picture(
         .id();
     finish_plugins(&mut app);
     let t0 = Instant::now();
+    // The first frame after the decode lands can still be read back blank
+    // (seen under lavapipe): a frame counts from the second update in a
+    // row that shows the decode.
+    let mut settled = 0u32;
     let captured = loop {
         app.update();
         let got = sink.take();
@@ -219,8 +223,13 @@ pub fn one_picture(
         if let Some(e) = state.and_then(DecodeState::error) {
             return Err(format!("the plugin did not decode the avatar: {e}"));
         }
+        settled = if state.is_some_and(DecodeState::is_current) {
+            settled + 1
+        } else {
+            0
+        };
         if let Some(f) = got
-            && state.is_some_and(DecodeState::is_current)
+            && settled >= 2
             && f.avatar_draws > 0
         {
             break f;

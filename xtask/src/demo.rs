@@ -6,8 +6,16 @@
 //! example: in a window where there is a display (one map; keys switch),
 //! otherwise (or with `--headless`) as PNG frames per map under
 //! `target/demo/<map>/` and one contact sheet `target/demo/contact.png`
-//! (a row per map). The lighting pictures of the stage (the `lighting`
-//! example) go to the same folder.
+//! (a row per map). When the package comes from the synthetic subject (the
+//! shipped one does), each row ends with the ground truth beside it: a
+//! one-frame synthetic capture of the subject (`travatar-capture synth
+//! --preset small --frames 1`, its held-out test frames under each map) is
+//! written to `target/demo/reference/`, and the `picture` example renders
+//! the map's first test frame at the front camera as ground truth | `eval
+//! --package` | the plugin (`<map>/reference.png`). A package of another
+//! subject is refused by `picture` and its rows have no reference. The
+//! lighting pictures of the stage (the `lighting` example) go to the same
+//! folder.
 
 use crate::setup;
 use anyhow::{Context, Result, bail};
@@ -100,6 +108,13 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         return Ok(());
     }
+    let reference = match reference_capture(&o.out) {
+        Ok(d) => Some(d),
+        Err(e) => {
+            eprintln!("xtask: the demo goes on without ground-truth references: {e:#}");
+            None
+        }
+    };
     let mut rows = Vec::new();
     for map in MAPS {
         let dir = o.out.join(map);
@@ -117,7 +132,14 @@ pub fn run(args: &[String]) -> Result<()> {
         if !status.success() {
             bail!("the puppet example failed under {map} ({status})");
         }
-        rows.push(frames_in(&dir)?);
+        let mut row = frames_in(&dir)?;
+        if let Some(r) = &reference {
+            match reference_picture(r, map, &dir, &s) {
+                Ok(p) => row.push(p),
+                Err(e) => eprintln!("xtask: no reference under {map}: {e:#}"),
+            }
+        }
+        rows.push(row);
     }
     let sheet = o.out.join("contact.png");
     contact_sheet(&rows, &sheet)?;
@@ -129,12 +151,80 @@ pub fn run(args: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// The camera the references are rendered at (the front camera).
+const REFERENCE_CAMERA: &str = "400001";
+
+/// The one-frame synthetic capture of the subject the references come from
+/// (`OUT/reference`, made once).
+fn reference_capture(out: &Path) -> Result<PathBuf> {
+    let dir = out.join("reference");
+    if dir.join("test/frames.jsonl").is_file() && dir.join("dataset.json").is_file() {
+        return Ok(dir);
+    }
+    eprintln!(
+        "xtask: demo: a one-frame synthetic capture for the references -> {}",
+        dir.display()
+    );
+    let status = cargo()
+        .args(["run", "--quiet", "-p", "travatar-capture", "--", "synth"])
+        .args(["--preset", "small", "--frames", "1", "--quiet", "--out"])
+        .arg(&dir)
+        .status()
+        .context("running travatar-capture synth")?;
+    if !status.success() {
+        bail!("travatar-capture synth failed ({status})");
+    }
+    Ok(dir)
+}
+
+/// `picture`'s ground truth | eval | plugin of `map`'s first test frame of
+/// the reference capture, written to `dir/reference.png`.
+fn reference_picture(data: &Path, map: &str, dir: &Path, s: &setup::Setup) -> Result<PathBuf> {
+    let frames = std::fs::read_to_string(data.join("test/frames.jsonl"))
+        .with_context(|| format!("reading {}", data.join("test/frames.jsonl").display()))?;
+    let k = frames
+        .lines()
+        .position(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .is_ok_and(|v| v["env"].as_str() == Some(map))
+        })
+        .with_context(|| format!("the reference capture has no test frame under {map}"))?;
+    let out = dir.join("reference.png");
+    let mut c = cargo();
+    c.args([
+        "run",
+        "--quiet",
+        "--example",
+        "picture",
+        "--",
+        "--package",
+        PACKAGE,
+    ])
+    .arg("--data")
+    .arg(data)
+    .args([
+        "--test",
+        &k.to_string(),
+        "--camera",
+        REFERENCE_CAMERA,
+        "--out",
+    ])
+    .arg(&out);
+    setup::configure(&mut c, s)?;
+    let status = c.status().context("running the picture example")?;
+    if !status.success() {
+        bail!("the picture example failed ({status})");
+    }
+    Ok(out)
+}
+
 /// The PNG frames the example wrote in `dir`, in name order.
 fn frames_in(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .filter(|p| p.file_name().is_some_and(|n| n != "reference.png"))
         .collect();
     v.sort();
     if v.is_empty() {
@@ -146,8 +236,9 @@ fn frames_in(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// One row per map, one column per frame, each frame at its own size
-/// (the rows' cells are the largest frame's size), written atomically.
+/// One row per map, the row's pictures side by side, each scaled to the
+/// tallest frame's height (a reference triple is smaller than the
+/// frames), written atomically.
 fn contact_sheet(rows: &[Vec<PathBuf>], out: &Path) -> Result<()> {
     let images: Vec<Vec<image::RgbaImage>> = rows
         .iter()
@@ -161,32 +252,47 @@ fn contact_sheet(rows: &[Vec<PathBuf>], out: &Path) -> Result<()> {
                 .collect::<Result<Vec<_>>>()
         })
         .collect::<Result<_>>()?;
-    let cw = images
-        .iter()
-        .flatten()
-        .map(|i| i.width())
-        .max()
-        .unwrap_or(1);
     let ch = images
         .iter()
         .flatten()
         .map(|i| i.height())
         .max()
         .unwrap_or(1);
-    let cols = images.iter().map(Vec::len).max().unwrap_or(1) as u32;
+    let images: Vec<Vec<image::RgbaImage>> = images
+        .into_iter()
+        .map(|r| {
+            r.into_iter()
+                .map(|i| {
+                    if i.height() == ch {
+                        i
+                    } else {
+                        let w = (i.width() as u64 * ch as u64 / i.height().max(1) as u64) as u32;
+                        image::imageops::resize(
+                            &i,
+                            w.max(1),
+                            ch,
+                            image::imageops::FilterType::Triangle,
+                        )
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let width = images
+        .iter()
+        .map(|r| r.iter().map(|i| i.width()).sum::<u32>())
+        .max()
+        .unwrap_or(1);
     let mut sheet = image::RgbaImage::from_pixel(
-        cw * cols,
+        width.max(1),
         ch * images.len() as u32,
         image::Rgba([0, 0, 0, 255]),
     );
     for (r, row) in images.iter().enumerate() {
-        for (c, img) in row.iter().enumerate() {
-            image::imageops::overlay(
-                &mut sheet,
-                img,
-                (c as u32 * cw) as i64,
-                (r as u32 * ch) as i64,
-            );
+        let mut x = 0i64;
+        for img in row {
+            image::imageops::overlay(&mut sheet, img, x, (r as u32 * ch) as i64);
+            x += img.width() as i64;
         }
     }
     let tmp = out.with_extension("png.tmp");
