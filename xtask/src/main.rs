@@ -31,7 +31,9 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("test") => layers::run(&[]).and_then(|()| setup::test(&args[1..])),
+        Some("test") => layers::run(&[])
+            .and_then(|()| setup::test(&args[1..]))
+            .and_then(|s| windowed::check(&s)),
         Some("demo") => demo::run(&args[1..]),
         Some("ablation") => ablation::run(&args[1..]),
         Some("layers") => layers::run(&args[1..]),

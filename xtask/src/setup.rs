@@ -57,8 +57,8 @@ pub fn install() -> Result<Setup> {
 }
 
 /// Set-up, then `cargo test --workspace ARGS...` with the environment the
-/// tests need.
-pub fn test(args: &[String]) -> Result<()> {
+/// tests need; the set-up, for what runs after the suite.
+pub fn test(args: &[String]) -> Result<Setup> {
     let setup = install()?;
     let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
     cmd.current_dir(root())
@@ -70,7 +70,7 @@ pub fn test(args: &[String]) -> Result<()> {
     if !status.success() {
         bail!("the test suite failed ({status})");
     }
-    crate::windowed::check(&setup)
+    Ok(setup)
 }
 
 /// Environment shared by every job: the ONNX Runtime library for ort's
