@@ -265,6 +265,12 @@ pub fn headless_app_with(assets: Option<&std::path::Path>, log: bool) -> App {
     if !log {
         plugins = plugins.disable::<bevy::log::LogPlugin>();
     }
+    // A build with windows (`window`) has winit among the default plugins;
+    // headless, there may be no display for its event loop.
+    #[cfg(feature = "window")]
+    {
+        plugins = plugins.disable::<bevy::winit::WinitPlugin>();
+    }
     app.add_plugins(
         plugins
             .set(WindowPlugin {
