@@ -212,13 +212,7 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     // A clip shows its most expressive stretch (a third of it, at most
     // STRETCH_S), the camera turning slowly about the head so that the
     // relighting reads.
-    let stretch = match &args.source {
-        Source::Csv(path) => {
-            let clip = CsvClip::load(path, &CsvOptions::default()).map_err(|e| e.to_string())?;
-            Some(clip.most_expressive((clip.duration() / 3.0).min(STRETCH_S)))
-        }
-        Source::Udp(_) => None,
-    };
+    let is_clip = matches!(args.source, Source::Csv(_));
     run_headless(app, &args.common, sink, NAME, |world, k| {
         let turn = if frames > 1 {
             k as f32 / (frames - 1) as f32 * 2.0 - 1.0
@@ -232,7 +226,17 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
             orbit.yaw = ORBIT_YAW * turn;
             *transform = orbit.transform();
         }
-        match stretch {
+        // From the clip asset spawn_scene added (one pass over its rows).
+        let stretch = is_clip.then(|| {
+            let handle = world
+                .query::<&LiveLinkCsvDrive>()
+                .iter(world)
+                .next()
+                .map(|d| d.clip.clone())?;
+            let clip = &world.resource::<Assets<LiveLinkClip>>().get(&handle)?.0;
+            Some(clip.most_expressive((clip.duration() / 3.0).min(STRETCH_S)))
+        });
+        match stretch.flatten() {
             Some((a, b)) => {
                 // A clip is posed by hand: frame k shows clip time
                 // a + (b - a) k / N.

@@ -126,13 +126,7 @@ pub fn compose_frame(
         .collect();
     let t = head_translation_m / (volradius_mm * MM_TO_M);
     let prims = compose_posed(layout, &vertices, &out.transforms, head_rotation, t)?;
-    let mut voxels = out.voxels_rgba();
-    if display_gain != 1.0 {
-        for v in voxels.chunks_exact_mut(4) {
-            v[..3].iter_mut().for_each(|c| *c *= display_gain);
-        }
-    }
-    AvatarFrame::new(prims, voxels, m, volradius_mm)
+    AvatarFrame::new(prims, out.voxels_rgba_scaled(display_gain), m, volradius_mm)
 }
 
 /// Applies finished decodes and starts new ones (see the module docs).

@@ -17,6 +17,12 @@ use bevy::render::texture::GpuImage;
 use bevy::render::{Extract, ExtractSchedule, Render, RenderApp, RenderSystems};
 use std::sync::{Arc, Mutex};
 
+/// Updates in a row that must show an avatar's current decode before a
+/// read-back frame is kept: the first frame after a decode lands could
+/// still read back blank (seen under lavapipe), so a frame counts from the
+/// second such update.
+pub const SETTLED_UPDATES: u32 = 2;
+
 /// One read-back image.
 #[derive(Clone, Debug)]
 pub struct CapturedFrame {

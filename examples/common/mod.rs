@@ -6,12 +6,8 @@
 use bevy::prelude::*;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use travatar::headless::{CaptureSink, finish_plugins};
+use travatar::headless::{CaptureSink, SETTLED_UPDATES, finish_plugins};
 use travatar::{Avatar, AvatarPackage, DecodeState};
-
-/// Updates in a row that must show the current decode before a frame is
-/// kept (see [`run_headless`]).
-pub const SETTLED_UPDATES: u32 = 2;
 
 /// Where `cargo xtask demo` exports its avatar.
 pub const DEFAULT_PACKAGE: &str = "assets/demo/avatar.travatar";
@@ -127,9 +123,7 @@ pub fn run_headless(
     for k in 0..args.frames {
         let what = setup(app.world_mut(), k);
         let t0 = Instant::now();
-        // Updates in a row whose inputs were already decoded: the first
-        // frame after a decode lands can still be read back blank (seen
-        // under lavapipe), so a frame counts from the second such update.
+        // Updates in a row whose inputs were already decoded.
         let mut settled = 0u32;
         let frame = loop {
             app.update();

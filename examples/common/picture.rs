@@ -27,7 +27,9 @@ use travatar::coords::{MM_TO_M, opencv_camera};
 use travatar::core::dataset::Dataset;
 use travatar::core::envmap::LightVector;
 use travatar::core::imageio::LinearImage;
-use travatar::headless::{CaptureSink, finish_plugins, headless_app_with, render_to_image};
+use travatar::headless::{
+    CaptureSink, SETTLED_UPDATES, finish_plugins, headless_app_with, render_to_image,
+};
 use travatar::{Avatar, AvatarCamera, AvatarDrive, AvatarLighting, AvatarPackage, DecodeState};
 use travatar_train::eval::avatar::{FrameRef, Scored};
 use travatar_train::eval::metrics::foreground;
@@ -183,11 +185,7 @@ pub fn one_picture(
         projection,
         render_to_image(image, sink.clone()),
     ));
-    let manifest = travatar::core::package::Package::read(package)
-        .map_err(|e| e.to_string())?
-        .manifest;
-    let volradius_mm = manifest.config.volradius_mm;
-    let display_gain = manifest.light_scale.display_gain_or_one();
+    let (volradius_mm, display_gain) = (avatar.volradius_mm(), avatar.display_gain());
     let avatar_entity = world
         .spawn((
             Avatar {
@@ -212,9 +210,7 @@ pub fn one_picture(
         .id();
     finish_plugins(&mut app);
     let t0 = Instant::now();
-    // The first frame after the decode lands can still be read back blank
-    // (seen under lavapipe): a frame counts from the second update in a
-    // row that shows the decode.
+    // Updates in a row that show the decode.
     let mut settled = 0u32;
     let captured = loop {
         app.update();
@@ -229,7 +225,7 @@ pub fn one_picture(
             0
         };
         if let Some(f) = got
-            && settled >= 2
+            && settled >= SETTLED_UPDATES
             && f.avatar_draws > 0
         {
             break f;

@@ -101,6 +101,7 @@ pub struct ViewMarchDraws(pub Vec<PendingDraw>);
 pub fn prepare_march_uniforms(
     mut commands: Commands,
     views: Query<(Entity, &ExtractedView), With<ViewTarget>>,
+    targetless: Query<Entity, (With<ViewMarchDraws>, Without<ViewTarget>)>,
     extracted: Res<ExtractedAvatars>,
     gpu: Res<GpuAvatars>,
     mut uniforms: ResMut<MarchUniforms>,
@@ -171,6 +172,11 @@ pub fn prepare_march_uniforms(
             commands.entity(view_entity).insert(ViewMarchDraws(draws));
         }
     }
+    // A view that lost its target (a closing window) is not marched: its
+    // last draws would name tile buffers dropped just below.
+    for e in &targetless {
+        commands.entity(e).remove::<ViewMarchDraws>();
+    }
     tiles.0.retain(|k, _| used.contains(k));
     uniforms.0.write_buffer(&device, &queue);
 }
@@ -229,12 +235,10 @@ pub fn prepare_march_bind_groups(
             &cache.get_bind_group_layout(&pipelines.view_layout[pipeline.multisampled as usize]),
             &BindGroupEntries::sequential((binding.clone(), depth.view())),
         );
-        // A view that lost its target this frame (a closing window) kept
-        // last frame's pending draws, whose tile buffers are gone: skip them.
         let draws = pending
             .iter()
-            .filter_map(|d| {
-                let t = tiles.0.get(&(view_entity, d.avatar))?;
+            .map(|d| {
+                let t = &tiles.0[&(view_entity, d.avatar)];
                 let bin_group = device.create_bind_group(
                     "travatar_bin_bind_group",
                     &cache.get_bind_group_layout(&pipelines.bin_layout),
@@ -254,14 +258,14 @@ pub fn prepare_march_bind_groups(
                         t.list.as_entire_binding(),
                     )),
                 );
-                Some(AvatarDraw {
+                AvatarDraw {
                     avatar: d.avatar,
                     offset: d.offset,
                     bin_group,
                     tiles_group,
                     counts: t.counts.clone(),
                     n_prim: d.n_prim,
-                })
+                }
             })
             .collect();
         commands.entity(view_entity).insert(ViewAvatarDraws {

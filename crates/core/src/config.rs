@@ -67,7 +67,7 @@ pub struct LossWeights {
     /// response to each single light is pushed to be non-negative
     /// (`travatar_train::loss::positivity`). 0 (every preset) is the
     /// paper's objective; `fit --weight positivity=1` turns it on. Why it
-    /// exists: the demo avatar's single-light responses went negative where
+    /// exists: the first demo avatar's single-light responses went negative where
     /// the capture's patterns cancelled them (docs/fidelity.md); why it is
     /// not on by default: it doubles a small-preset step's time.
     #[serde(default)]

@@ -167,11 +167,24 @@ impl DecodeOutput {
     /// `opacity` interleaved voxel by voxel (docs/package.md), each value
     /// clipped at 0 and a non-finite one made 0.
     pub fn voxels_rgba(&self) -> Vec<f32> {
+        self.voxels_rgba_scaled(1.0)
+    }
+
+    /// [`DecodeOutput::voxels_rgba`] with the colour (not the density)
+    /// times `colour_gain`, in the same pass (the plugin's display gain).
+    pub fn voxels_rgba_scaled(&self, colour_gain: f32) -> Vec<f32> {
         let clip = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
         self.opacity
             .iter()
             .zip(self.rgb.chunks_exact(3))
-            .flat_map(|(a, c)| [clip(c[0]), clip(c[1]), clip(c[2]), clip(*a)])
+            .flat_map(|(a, c)| {
+                [
+                    clip(c[0]) * colour_gain,
+                    clip(c[1]) * colour_gain,
+                    clip(c[2]) * colour_gain,
+                    clip(*a),
+                ]
+            })
             .collect()
     }
 }

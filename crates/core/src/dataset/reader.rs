@@ -387,28 +387,39 @@ impl Dataset {
     /// (`test/masks/`, values in `[0, 1]`), or `None` when the dataset has
     /// no mask file for it ([`super::mask`] says what stands in).
     pub fn test_mask(&self, camera: &str, index: u64) -> Result<Option<Vec<f32>>> {
-        let c = self.camera_index(camera)?;
-        let i = self.test_index(index)?;
-        let path = self.layout.test_mask(camera, i);
-        if !path.exists() {
-            return Ok(None);
-        }
-        let cam = &self.rig.cameras[c];
-        super::mask::read_mask(&path, cam.width, cam.height).map(Some)
+        self.test_map(camera, index, Layout::test_mask, super::mask::read_mask)
     }
 
     /// The region map of test frame `index` as `camera` saw it
     /// (`test/regions/`, labels of [`super::regions::Region`], 0 for none),
     /// or `None` when the dataset has no region map for it.
     pub fn test_regions(&self, camera: &str, index: u64) -> Result<Option<Vec<u8>>> {
+        self.test_map(
+            camera,
+            index,
+            Layout::test_regions,
+            super::regions::read_regions,
+        )
+    }
+
+    /// An optional per-pixel map of test frame `index` as `camera` saw it
+    /// (its path from `path_of`), read at the camera's size, or `None`
+    /// when the dataset has no such file.
+    fn test_map<T>(
+        &self,
+        camera: &str,
+        index: u64,
+        path_of: fn(&Layout, &str, u64) -> PathBuf,
+        read: fn(&Path, u32, u32) -> Result<T>,
+    ) -> Result<Option<T>> {
         let c = self.camera_index(camera)?;
         let i = self.test_index(index)?;
-        let path = self.layout.test_regions(camera, i);
+        let path = path_of(&self.layout, camera, i);
         if !path.exists() {
             return Ok(None);
         }
         let cam = &self.rig.cameras[c];
-        super::regions::read_regions(&path, cam.width, cam.height).map(Some)
+        read(&path, cam.width, cam.height).map(Some)
     }
 
     /// The background plate of `camera` for test frame `index`.

@@ -30,6 +30,7 @@ pub struct PackageAvatar {
     placement: Placement,
     opts: MarchOptions,
     m: usize,
+    display_gain: f32,
 }
 
 /// A prepared frame: the code and the pose.
@@ -93,12 +94,23 @@ impl PackageAvatar {
                 dt: raymarch::DEFAULT_DT,
             },
             m: m.config.m,
+            display_gain: m.light_scale.display_gain_or_one(),
         })
     }
 
     /// The model's origin in the capture, world mm.
     pub fn origin(&self) -> Vec3 {
         self.placement.origin_f32()
+    }
+
+    /// Millimetres per model unit (the package's `volradius_mm`).
+    pub fn volradius_mm(&self) -> f32 {
+        self.opts.volradius
+    }
+
+    /// The package's `light_scale.display_gain` (1 where it records none).
+    pub fn display_gain(&self) -> f32 {
+        self.display_gain
     }
 }
 

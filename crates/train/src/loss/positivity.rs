@@ -8,7 +8,7 @@
 //! stage plays 7 lights at full power over all 356 at 0.05) sees every
 //! light in every frame, so large positive and negative responses that
 //! cancel on the capture's patterns fit it as well as physical ones.
-//! Measured on the shipped demo avatar (`decoders.onnx`, z = 0, frontal
+//! Measured on the first demo avatar (`decoders.onnx`, z = 0, frontal
 //! view, voxels of density > 0.5): a single light from below-behind gave a
 //! mean radiance of -0.016 in red, and the uniform light a blue-tinted mean
 //! (R 0.0120, G 0.0128, B 0.0136) where the subject's skin is red above
@@ -29,7 +29,7 @@ use burn::tensor::activation::relu;
 use crate::model::appearance::AppearanceDecoder;
 
 /// `L_pos` for the codes `z [B, z_dim]` and view directions `view [B, 3]`
-/// of the step, each decoded under every light index of `lights` alone,
+/// (as the decoder takes them) of the step, each decoded under every light index of `lights` alone,
 /// times `scale` (L1's radiance units).
 ///
 /// # Panics

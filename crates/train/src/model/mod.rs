@@ -162,6 +162,21 @@ pub enum ViewFrame {
     Head,
 }
 
+impl ViewFrame {
+    /// What the appearance decoder sees of `view_dir [B, 3]` (model axes)
+    /// for the encoder's head rotations `rotation [B, 3, 3]`.
+    pub fn decoder_view(self, view_dir: Tensor<2>, rotation: Tensor<3>) -> Tensor<2> {
+        match self {
+            ViewFrame::World => view_dir,
+            ViewFrame::Head => {
+                // Row vectors: (R^T d)^T = d^T R.
+                let [b, _] = view_dir.dims();
+                view_dir.reshape([b, 1, 3]).matmul(rotation).reshape([b, 3])
+            }
+        }
+    }
+}
+
 /// Inputs of [`AvatarModel::forward`].
 #[derive(Debug, Clone)]
 pub struct AvatarInputs {
@@ -231,18 +246,9 @@ impl AvatarModel {
             motion.rotation.clone(),
             motion.translation.clone(),
         );
-        let view_dir = match inputs.view_frame {
-            ViewFrame::World => inputs.view_dir,
-            ViewFrame::Head => {
-                // Row vectors: (R^T d)^T = d^T R.
-                let [b, _] = inputs.view_dir.dims();
-                inputs
-                    .view_dir
-                    .reshape([b, 1, 3])
-                    .matmul(motion.rotation.clone())
-                    .reshape([b, 3])
-            }
-        };
+        let view_dir = inputs
+            .view_frame
+            .decoder_view(inputs.view_dir, motion.rotation.clone());
         let (transforms, opacity, rgb) = self.decode(z.clone(), inputs.light, view_dir);
         AvatarOutputs {
             vertices,

@@ -551,7 +551,10 @@ impl Objective {
             named.push(("lcl", v));
         }
         if self.weights.positivity > 0.0 {
-            let (_, views) = step_inputs.clone();
+            // The views as the decoder saw them this step (detached, like z).
+            let views = self
+                .view_frame
+                .decoder_view(step_inputs.1.clone(), out.motion.rotation.clone().detach());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x905);
             let lights: Vec<usize> = (0..POSITIVITY_LIGHTS)
                 .map(|_| rng.random_range(0..nl))
