@@ -312,6 +312,7 @@ fn run_window(args: &PuppetArgs) -> Result<(), String> {
     if let Some(path) = &args.screenshot {
         app.insert_resource(ScreenshotTo {
             path: path.clone(),
+            shown_for: 0,
             asked: false,
         })
         .add_systems(Last, screenshot_when_decoded);
@@ -327,10 +328,18 @@ fn run_window(args: &PuppetArgs) -> Result<(), String> {
 #[derive(Resource)]
 struct ScreenshotTo {
     path: PathBuf,
+    /// Frames the window has shown a decoded avatar for.
+    shown_for: u32,
     asked: bool,
 }
 
-/// Once the avatar shows a decoded frame (the clip plays on, so its inputs
+/// Frames a decoded avatar is shown before the screenshot: the window's
+/// first presented frames can still be black (seen under Xvfb).
+#[cfg(feature = "window")]
+const SCREENSHOT_AFTER_FRAMES: u32 = 10;
+
+/// Once the avatar has shown decoded frames for
+/// [`SCREENSHOT_AFTER_FRAMES`] frames (the clip plays on, so its inputs
 /// keep changing), asks for a screenshot of the window; its observer
 /// writes it and exits the app.
 #[cfg(feature = "window")]
@@ -341,6 +350,10 @@ fn screenshot_when_decoded(
 ) {
     use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
     if to.asked || !avatars.iter().any(|s| s.decodes > 0) {
+        return;
+    }
+    to.shown_for += 1;
+    if to.shown_for < SCREENSHOT_AFTER_FRAMES {
         return;
     }
     to.asked = true;
