@@ -35,6 +35,7 @@ pub mod coords;
 pub mod decode;
 pub mod drive;
 pub mod error;
+pub mod gpu_decode;
 pub mod headless;
 pub mod lighting;
 pub mod render;

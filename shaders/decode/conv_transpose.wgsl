@@ -1,0 +1,60 @@
+// 2-D transposed convolution, groups 1, dilation 1, as ONNX ConvTranspose:
+// out[b, co, oy, ox] = bias[co] + sum over ci, ky, kx with
+// oy = iy sh - pad_t + ky (and the same for x) of X[b, ci, iy, ix] W[ci, co, ky, kx].
+// One invocation per output, ox fastest.
+//
+// params: [0] B, [1] C_in, [2] H_in, [3] W_in, [4] C_out, [5] H_out,
+//         [6] W_out, [7] kh, [8] kw, [9] stride y, [10] stride x,
+//         [11] pad top, [12] pad left, [13] has bias.
+
+@group(0) @binding(0) var<storage, read> p: array<i32>;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<f32>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read_write> out: array<f32>;
+
+@compute @workgroup_size(256)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>) {
+    let i = i32(flat_index(gid, nw));
+    let cin = p[1];
+    let hin = p[2];
+    let win = p[3];
+    let cout = p[4];
+    let hout = p[5];
+    let wout = p[6];
+    let kh = p[7];
+    let kw = p[8];
+    if i >= p[0] * cout * hout * wout {
+        return;
+    }
+    let ox = i % wout;
+    let oy = (i / wout) % hout;
+    let co = (i / (wout * hout)) % cout;
+    let b = i / (wout * hout * cout);
+    var acc = 0.0;
+    if p[13] != 0 {
+        acc = bias[co];
+    }
+    for (var ky = 0; ky < kh; ky++) {
+        let ty = oy + p[11] - ky;
+        if ty < 0 || ty % p[9] != 0 || ty / p[9] >= hin {
+            continue;
+        }
+        let iy = ty / p[9];
+        for (var kx = 0; kx < kw; kx++) {
+            let tx = ox + p[12] - kx;
+            if tx < 0 || tx % p[10] != 0 || tx / p[10] >= win {
+                continue;
+            }
+            let ix = tx / p[10];
+            var xi = ((b * cin) * hin + iy) * win + ix;
+            var wi = (co * kh + ky) * kw + kx;
+            for (var ci = 0; ci < cin; ci++) {
+                acc += x[xi] * w[wi];
+                xi += hin * win;
+                wi += cout * kh * kw;
+            }
+        }
+    }
+    out[i] = acc;
+}

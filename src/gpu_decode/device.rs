@@ -1,0 +1,320 @@
+//! A [`Plan`] on a wgpu device: the kernels' pipelines ([`DecodeKernels`],
+//! compiled once per device), the plan's buffers and one bind group per
+//! launch ([`GpuDecoder`], made once per package and light batch; a decode
+//! allocates nothing), and a decode: the new inputs written to their
+//! buffers and only the launches they reach recorded.
+
+use super::GpuDecodeError;
+use super::plan::{Deps, Kernel, Plan};
+use crate::runtime::{DecodeInput, LightInput};
+use std::sync::Arc;
+use wgpu::util::DeviceExt;
+
+/// Workgroup width of every decode kernel (`@workgroup_size(256)`).
+const WORKGROUP: u32 = 256;
+/// Most workgroups along x of one dispatch (wgpu's default limit).
+const MAX_GROUPS_X: u32 = 65535;
+
+/// What every kernel's source is put after (`flat_index`).
+const PRELUDE: &str = include_str!("../../shaders/decode/prelude.wgsl");
+
+/// The decode kernels' compute pipelines on one device.
+#[derive(Debug)]
+pub struct DecodeKernels {
+    elementwise: wgpu::ComputePipeline,
+    gemm: wgpu::ComputePipeline,
+    conv_transpose: wgpu::ComputePipeline,
+    voxels: wgpu::ComputePipeline,
+}
+
+impl DecodeKernels {
+    /// Compiles the kernels (`shaders/decode/*.wgsl`) on `device`.
+    pub fn new(device: &wgpu::Device) -> DecodeKernels {
+        let make = |label: &str, kernel: &str| {
+            let source = format!("{PRELUDE}\n{kernel}");
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        DecodeKernels {
+            elementwise: make(
+                "travatar decode elementwise",
+                include_str!("../../shaders/decode/elementwise.wgsl"),
+            ),
+            gemm: make(
+                "travatar decode gemm",
+                include_str!("../../shaders/decode/gemm.wgsl"),
+            ),
+            conv_transpose: make(
+                "travatar decode conv_transpose",
+                include_str!("../../shaders/decode/conv_transpose.wgsl"),
+            ),
+            voxels: make(
+                "travatar decode voxels",
+                include_str!("../../shaders/decode/voxels.wgsl"),
+            ),
+        }
+    }
+
+    fn pipeline(&self, k: Kernel) -> &wgpu::ComputePipeline {
+        match k {
+            Kernel::Elementwise => &self.elementwise,
+            Kernel::Gemm => &self.gemm,
+            Kernel::ConvTranspose => &self.conv_transpose,
+            Kernel::Voxels => &self.voxels,
+        }
+    }
+}
+
+/// Checks that every buffer of `plan` fits the device's limits, naming the
+/// limit, the plan's need and the adapter when one does not.
+pub fn check_limits(
+    plan: &Plan,
+    limits: &wgpu::Limits,
+    adapter: &str,
+) -> Result<(), GpuDecodeError> {
+    let need = plan.largest_buffer();
+    let binding = limits.max_storage_buffer_binding_size;
+    let buffer = limits.max_buffer_size;
+    let which = plan
+        .buffers
+        .iter()
+        .max_by_key(|b| b.len)
+        .map_or("", |b| b.label.as_str());
+    if need > binding {
+        return Err(GpuDecodeError::Limits(format!(
+            "the decoder's largest buffer ({which}) is {need} bytes but {adapter} allows \
+             max_storage_buffer_binding_size = {binding}"
+        )));
+    }
+    if need > buffer {
+        return Err(GpuDecodeError::Limits(format!(
+            "the decoder's largest buffer ({which}) is {need} bytes but {adapter} allows \
+             max_buffer_size = {buffer}"
+        )));
+    }
+    Ok(())
+}
+
+/// What one decode ran.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecodeRun {
+    /// The inputs that were new.
+    pub changed: Deps,
+    /// Launches recorded.
+    pub launches: usize,
+}
+
+/// One package's decoders on a device, for one light batch.
+#[derive(Debug)]
+pub struct GpuDecoder {
+    kernels: Arc<DecodeKernels>,
+    plan: Plan,
+    buffers: Vec<wgpu::Buffer>,
+    bind_groups: Vec<wgpu::BindGroup>,
+    last: Option<DecodeInput>,
+}
+
+impl GpuDecoder {
+    /// Uploads `plan`'s weights and makes its buffers and bind groups on
+    /// `device` (after [`check_limits`]).
+    pub fn new(
+        device: &wgpu::Device,
+        kernels: Arc<DecodeKernels>,
+        plan: Plan,
+        adapter: &str,
+    ) -> Result<GpuDecoder, GpuDecodeError> {
+        check_limits(&plan, &device.limits(), adapter)?;
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
+        let buffers: Vec<wgpu::Buffer> = plan
+            .buffers
+            .iter()
+            .map(|b| match &b.init {
+                Some(data) => device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(&b.label),
+                    contents: bytemuck::cast_slice(data),
+                    usage,
+                }),
+                None => device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&b.label),
+                    size: 4 * b.len as u64,
+                    usage,
+                    mapped_at_creation: false,
+                }),
+            })
+            .collect();
+        let bind_groups =
+            plan.steps
+                .iter()
+                .map(|s| {
+                    let params = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some(&s.node),
+                        contents: bytemuck::cast_slice(&s.params),
+                        usage: wgpu::BufferUsages::STORAGE,
+                    });
+                    let layout = kernels.pipeline(s.kernel).get_bind_group_layout(0);
+                    let mut entries = vec![wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: params.as_entire_binding(),
+                    }];
+                    entries.extend(s.buffers.iter().enumerate().map(|(i, &b)| {
+                        wgpu::BindGroupEntry {
+                            binding: i as u32 + 1,
+                            resource: buffers[b].as_entire_binding(),
+                        }
+                    }));
+                    device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(&s.node),
+                        layout: &layout,
+                        entries: &entries,
+                    })
+                })
+                .collect();
+        Ok(GpuDecoder {
+            kernels,
+            plan,
+            buffers,
+            bind_groups,
+            last: None,
+        })
+    }
+
+    /// The plan it runs.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// The voxel buffer the marcher reads (`[n_prim][m^3][rgba]`, f32).
+    pub fn voxels(&self) -> &wgpu::Buffer {
+        &self.buffers[self.plan.voxels]
+    }
+
+    /// The decoded vertices (`[n_mesh][3]`, model units, before the pose).
+    pub fn vertices(&self) -> &wgpu::Buffer {
+        &self.buffers[self.plan.vertices]
+    }
+
+    /// The decoded primitive deltas (`[9][n_prim]`).
+    pub fn transforms(&self) -> &wgpu::Buffer {
+        &self.buffers[self.plan.transforms]
+    }
+
+    /// Forgets the last inputs: the next decode runs every launch.
+    pub fn invalidate(&mut self) {
+        self.last = None;
+    }
+
+    /// Writes the inputs of `input` that differ from the last decode's and
+    /// records the launches they reach into `encoder` (nothing when nothing
+    /// changed). The caller submits `encoder` after this call.
+    pub fn decode(
+        &mut self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        input: &DecodeInput,
+    ) -> Result<DecodeRun, GpuDecodeError> {
+        let s = self.plan.sizes;
+        let light: Vec<f32> = match &input.light {
+            LightInput::Grey(l) if s.light_batch == 1 => l.clone(),
+            LightInput::Rgb(l) if s.light_batch == 3 => l.concat(),
+            other => {
+                return Err(GpuDecodeError::Input(format!(
+                    "a light of batch {} given to a decoder made for batch {}",
+                    other.batch(),
+                    s.light_batch
+                )));
+            }
+        };
+        if input.z.len() != s.z_dim || light.len() != s.light_batch * s.n_lights {
+            return Err(GpuDecodeError::Input(format!(
+                "z has {} values and the light {} where the package has z_dim = {} and {} lights",
+                input.z.len(),
+                input.light.len(),
+                s.z_dim,
+                s.n_lights
+            )));
+        }
+        let last = self.last.as_ref();
+        let mut changed = Deps::NONE;
+        let [bz, bl, bv] = self.plan.inputs;
+        if last.is_none_or(|l| l.z != input.z) {
+            queue.write_buffer(&self.buffers[bz], 0, bytemuck::cast_slice(&input.z));
+            changed = changed.union(Deps::Z);
+        }
+        if last.is_none_or(|l| l.light != input.light) {
+            queue.write_buffer(&self.buffers[bl], 0, bytemuck::cast_slice(&light));
+            changed = changed.union(Deps::LIGHT);
+        }
+        if last.is_none_or(|l| l.view_dir != input.view_dir) {
+            queue.write_buffer(&self.buffers[bv], 0, bytemuck::cast_slice(&input.view_dir));
+            changed = changed.union(Deps::VIEW);
+        }
+        if self.last.is_none() {
+            changed = Deps::ALL;
+        }
+        self.last = Some(input.clone());
+        let mut launches = 0;
+        if changed != Deps::NONE {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("travatar decode"),
+                timestamp_writes: None,
+            });
+            for (i, step) in self.plan.steps.iter().enumerate() {
+                if !step.deps.intersects(changed) {
+                    continue;
+                }
+                let groups = step.threads.div_ceil(WORKGROUP).max(1);
+                let x = groups.min(MAX_GROUPS_X);
+                let y = groups.div_ceil(x);
+                pass.set_pipeline(self.kernels.pipeline(step.kernel));
+                pass.set_bind_group(0, &self.bind_groups[i], &[]);
+                pass.dispatch_workgroups(x, y, 1);
+                launches += 1;
+            }
+        }
+        Ok(DecodeRun { changed, launches })
+    }
+}
+
+/// Copies `buffer` back to the CPU and waits for it (tests, diagnostics
+/// and benchmarks; the render path never reads back).
+pub fn read_back(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    buffer: &wgpu::Buffer,
+) -> Result<Vec<f32>, GpuDecodeError> {
+    let size = buffer.size();
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("travatar decode read-back"),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = device.create_command_encoder(&Default::default());
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+    queue.submit([encoder.finish()]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    staging
+        .slice(..)
+        .map_async(wgpu::MapMode::Read, move |r| drop(tx.send(r)));
+    device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| GpuDecodeError::Device(format!("waiting for the read-back: {e}")))?;
+    rx.recv()
+        .map_err(|e| GpuDecodeError::Device(format!("the read-back was dropped: {e}")))?
+        .map_err(|e| GpuDecodeError::Device(format!("mapping the read-back: {e}")))?;
+    let data = bytemuck::cast_slice(&staging.slice(..).get_mapped_range()).to_vec();
+    staging.unmap();
+    Ok(data)
+}

@@ -1,0 +1,170 @@
+//! A decode plan: the decoders' graph lowered to a flat list of GPU
+//! kernel launches over numbered f32 buffers, with concrete sizes, made on
+//! the CPU by [`super::lower`] and run by [`super::device`]. Each step
+//! records which decoder inputs it depends on, so a decode re-runs only the
+//! steps whose inputs changed.
+
+/// Which of the decoders' inputs a value depends on (a bit set).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Deps(u8);
+
+impl Deps {
+    /// Depends on nothing (weights, constants).
+    pub const NONE: Deps = Deps(0);
+    /// The expression code `z`.
+    pub const Z: Deps = Deps(1);
+    /// The light vector(s).
+    pub const LIGHT: Deps = Deps(2);
+    /// The view direction.
+    pub const VIEW: Deps = Deps(4);
+    /// Every input.
+    pub const ALL: Deps = Deps(7);
+
+    /// Both sets.
+    pub fn union(self, other: Deps) -> Deps {
+        Deps(self.0 | other.0)
+    }
+
+    /// True when the sets share an input.
+    pub fn intersects(self, other: Deps) -> bool {
+        self.0 & other.0 != 0
+    }
+}
+
+/// The kernels a plan launches (one WGSL entry point each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    /// Strided, broadcasting element-wise op (copy, add, sub, mul, div,
+    /// LeakyReLU, ReLU): also Transpose, Slice and Concat.
+    Elementwise,
+    /// `alpha A B' + beta C` with `A [M, K]` (GEMV for the decoders' batch
+    /// of 1 or 3).
+    Gemm,
+    /// 2-D transposed convolution (groups 1, dilation 1) with its bias.
+    ConvTranspose,
+    /// MVP's opacity and RGB slabs to the marcher's interleaved
+    /// `[n_prim][z][y][x][rgba]` voxels.
+    Voxels,
+}
+
+/// Element-wise op codes (`params[2]` of an [`Kernel::Elementwise`] step;
+/// the same numbers as `shaders/decode/elementwise.wgsl`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(i32)]
+pub enum ElementOp {
+    /// `out = a`.
+    Copy = 0,
+    /// `out = a + b`.
+    Add = 1,
+    /// `out = a - b`.
+    Sub = 2,
+    /// `out = a * b`.
+    Mul = 3,
+    /// `out = a / b`.
+    Div = 4,
+    /// `out = a >= 0 ? a : alpha a`.
+    LeakyRelu = 5,
+    /// `out = max(a, 0)`.
+    Relu = 6,
+}
+
+/// The most dimensions an element-wise step iterates over.
+pub const MAX_RANK: usize = 8;
+
+/// One GPU buffer of f32 values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BufferSpec {
+    /// What it holds (the ONNX value or input name), for labels and errors.
+    pub label: String,
+    /// Number of f32 values.
+    pub len: usize,
+    /// Its contents when they are known when the plan is made (weights,
+    /// constants); `None` for inputs and computed values.
+    pub init: Option<Vec<f32>>,
+}
+
+/// One kernel launch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// The kernel.
+    pub kernel: Kernel,
+    /// Its parameters, in the layout its WGSL reads (f32 as bits).
+    pub params: Vec<i32>,
+    /// The buffers it reads, in binding order, then the one it writes.
+    pub buffers: Vec<usize>,
+    /// Invocations (one per output element).
+    pub threads: u32,
+    /// The decoder inputs its result depends on.
+    pub deps: Deps,
+    /// The ONNX node it comes from (for errors and timings).
+    pub node: String,
+}
+
+impl Step {
+    /// The buffer the step writes.
+    pub fn output(&self) -> usize {
+        *self.buffers.last().expect("a step writes a buffer")
+    }
+}
+
+/// The sizes a plan is made for (from the package's manifest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanSizes {
+    /// Expression code width.
+    pub z_dim: usize,
+    /// Number of lights.
+    pub n_lights: usize,
+    /// Template vertices.
+    pub n_mesh: usize,
+    /// Primitives (a square `k^2`).
+    pub n_prim: usize,
+    /// Voxels per primitive side.
+    pub m: usize,
+    /// Light items decoded together: 1 (one grey light) or 3 (one per
+    /// colour channel, channel `c` of the colour taken from item `c`).
+    pub light_batch: usize,
+}
+
+/// A lowered decoder graph.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// The sizes it was made for.
+    pub sizes: PlanSizes,
+    /// Every buffer, weights first as they appear.
+    pub buffers: Vec<BufferSpec>,
+    /// The launches, in dependency order.
+    pub steps: Vec<Step>,
+    /// The input buffers: `z [1, z_dim]`, `light [light_batch, n_lights]`,
+    /// `view_dir [1, 3]`.
+    pub inputs: [usize; 3],
+    /// `vertices [1, n_mesh, 3]`.
+    pub vertices: usize,
+    /// `transforms [1, 9, n_prim]`.
+    pub transforms: usize,
+    /// The marcher's voxels `[n_prim][m^3][rgba]`, colour times the
+    /// plan's colour gain, every value clipped at 0 and non-finite ones 0.
+    pub voxels: usize,
+}
+
+impl Plan {
+    /// The steps that must run when the inputs in `changed` are new.
+    pub fn steps_for(&self, changed: Deps) -> impl Iterator<Item = &Step> {
+        self.steps
+            .iter()
+            .filter(move |s| s.deps.intersects(changed))
+    }
+
+    /// Total bytes of the plan's buffers.
+    pub fn bytes(&self) -> u64 {
+        self.buffers.iter().map(|b| 4 * b.len as u64).sum()
+    }
+
+    /// The largest buffer, in bytes.
+    pub fn largest_buffer(&self) -> u64 {
+        self.buffers
+            .iter()
+            .map(|b| 4 * b.len as u64)
+            .max()
+            .unwrap_or(0)
+    }
+}

@@ -1,0 +1,261 @@
+//! The GPU decoder (`travatar::gpu_decode`) against ONNX Runtime, on a
+//! wgpu device (lavapipe here and in CI): every output of the tiny fixture
+//! and of the shipped demo avatar, grey and coloured light; a light-only
+//! change runs only the launches the light reaches and still matches; a
+//! graph with a node the kernels do not run, and a device too small for
+//! the package, are refused with messages naming the node and the limit.
+//!
+//! Needs ONNX Runtime as the other decoding tests do (`have_runtime`).
+
+use std::path::Path;
+use std::sync::Arc;
+use travatar::core::package::Package;
+use travatar::gpu_decode::{
+    DecodeKernels, Deps, GpuDecodeError, GpuDecoder, PlanSizes, check_limits, lower, read_back,
+};
+use travatar::runtime::{DecodeInput, DecodeOutput, Decoder, LightInput};
+
+/// A wgpu device on the first adapter (lavapipe where there is no GPU).
+fn device() -> (wgpu::Device, wgpu::Queue, String) {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        bevy::tasks::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("a wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+    let name = adapter.get_info().name;
+    let (device, queue) = bevy::tasks::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("gpu_decode test"),
+        required_limits: adapter.limits(),
+        ..Default::default()
+    }))
+    .expect("a wgpu device");
+    (device, queue, name)
+}
+
+fn package(path: &str) -> Package {
+    Package::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join(path)).unwrap()
+}
+
+/// Deterministic pseudo-random values in [lo, hi).
+fn values(n: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            lo + (hi - lo) * (s as f32 / u32::MAX as f32)
+        })
+        .collect()
+}
+
+/// The largest |a - b| over max(|b|, floor), and where.
+fn max_rel(a: &[f32], b: &[f32], floor: f32) -> (f32, usize) {
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(floor, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .enumerate()
+        .map(|(i, (x, y))| ((x - y).abs() / scale, i))
+        .fold((0.0, 0), |m, v| if v.0 > m.0 { v } else { m })
+}
+
+struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    adapter: String,
+    kernels: Arc<DecodeKernels>,
+}
+
+impl Gpu {
+    fn new() -> Gpu {
+        let (device, queue, adapter) = device();
+        let kernels = Arc::new(DecodeKernels::new(&device));
+        Gpu {
+            device,
+            queue,
+            adapter,
+            kernels,
+        }
+    }
+
+    fn decoder(&self, p: &Package, light_batch: usize, gain: f32) -> GpuDecoder {
+        let plan = lower(&p.decoders, PlanSizes::of(&p.manifest, light_batch), gain).unwrap();
+        GpuDecoder::new(&self.device, self.kernels.clone(), plan, &self.adapter).unwrap()
+    }
+
+    fn decode(&self, d: &mut GpuDecoder, input: &DecodeInput) -> (DecodeOutputGpu, usize) {
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        let run = d.decode(&self.queue, &mut encoder, input).unwrap();
+        self.queue.submit([encoder.finish()]);
+        let read = |b| read_back(&self.device, &self.queue, b).unwrap();
+        (
+            DecodeOutputGpu {
+                vertices: read(d.vertices()),
+                transforms: read(d.transforms()),
+                voxels: read(d.voxels()),
+            },
+            run.launches,
+        )
+    }
+}
+
+struct DecodeOutputGpu {
+    vertices: Vec<f32>,
+    transforms: Vec<f32>,
+    voxels: Vec<f32>,
+}
+
+/// Every output within 1e-4 of the largest magnitude of ORT's.
+fn assert_matches(what: &str, gpu: &DecodeOutputGpu, ort: &DecodeOutput, gain: f32) {
+    let voxels = ort.voxels_rgba_scaled(gain);
+    for (name, a, b) in [
+        ("vertices", &gpu.vertices, &ort.vertices),
+        ("transforms", &gpu.transforms, &ort.transforms),
+        ("voxels", &gpu.voxels, &voxels),
+    ] {
+        let (err, at) = max_rel(a, b, 1e-6);
+        println!("{what}: {name} max relative error {err:.2e} (at {at})");
+        assert!(
+            err <= 1e-4,
+            "{what}: {name}[{at}] is {} on the GPU and {} through ONNX Runtime",
+            a[at],
+            b[at]
+        );
+    }
+}
+
+fn input(p: &Package, seed: u32, rgb: bool) -> DecodeInput {
+    let c = &p.manifest.config;
+    let l = |s| values(c.n_lights, s, 0.0, 2.0);
+    let v = values(3, seed + 7, -1.0, 1.0);
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    DecodeInput {
+        z: values(c.z_dim, seed, -1.5, 1.5),
+        light: if rgb {
+            LightInput::Rgb([l(seed + 1), l(seed + 2), l(seed + 3)])
+        } else {
+            LightInput::Grey(l(seed + 1))
+        },
+        view_dir: [v[0] / n, v[1] / n, v[2] / n],
+    }
+}
+
+fn against_ort(path: &str) {
+    let runtime = travatar::runtime::environment().map_err(|e| e.to_string());
+    if travatar_ort_testing::require(path, runtime).is_none() {
+        return;
+    }
+    let p = package(path);
+    let ort = Decoder::new(&p.decoders, &p.manifest, 2).unwrap();
+    let gpu = Gpu::new();
+    let gain = p.manifest.light_scale.display_gain_or_one();
+    for rgb in [false, true] {
+        let mut d = gpu.decoder(&p, if rgb { 3 } else { 1 }, gain);
+        let first = input(&p, 11, rgb);
+        let (out, launches) = gpu.decode(&mut d, &first);
+        assert_eq!(
+            launches,
+            d.plan().steps.len(),
+            "a first decode runs everything"
+        );
+        assert_matches(
+            &format!("{path} rgb={rgb}"),
+            &out,
+            &ort.run(&first).unwrap(),
+            gain,
+        );
+
+        // Only the light changes: only what the light reaches runs.
+        let relit = DecodeInput {
+            light: input(&p, 40, rgb).light,
+            ..first.clone()
+        };
+        let (out, launches) = gpu.decode(&mut d, &relit);
+        let reach = d.plan().steps_for(Deps::LIGHT).count();
+        assert_eq!(launches, reach);
+        assert!(
+            reach < d.plan().steps.len() / 2,
+            "the light reaches {reach} launches"
+        );
+        assert_matches(
+            &format!("{path} rgb={rgb} relit"),
+            &out,
+            &ort.run(&relit).unwrap(),
+            gain,
+        );
+
+        // The same inputs again: nothing runs.
+        assert_eq!(gpu.decode(&mut d, &relit).1, 0);
+    }
+}
+
+#[test]
+fn tiny_fixture_matches_onnx_runtime() {
+    against_ort("tests/data/tiny.travatar");
+}
+
+#[test]
+fn demo_avatar_matches_onnx_runtime() {
+    against_ort("assets/demo/avatar.travatar");
+}
+
+/// `p`'s decoders.onnx with its nodes edited by `f`.
+fn edited(p: &Package, f: impl FnOnce(&mut Vec<travatar_onnx::proto::NodeProto>)) -> Vec<u8> {
+    use prost::Message;
+    let mut model = travatar_onnx::decode(&p.decoders).unwrap();
+    f(&mut model.graph.as_mut().unwrap().node);
+    model.encode_to_vec()
+}
+
+#[test]
+fn refuses_a_graph_it_does_not_run() {
+    let p = package("tests/data/tiny.travatar");
+    let mut name = String::new();
+    let bytes = edited(&p, |nodes| {
+        let node = nodes
+            .iter_mut()
+            .find(|n| n.op_type.as_deref() == Some("LeakyRelu"))
+            .unwrap();
+        node.op_type = Some("Selu".into());
+        name = node.name.clone().unwrap();
+    });
+    let e = lower(&bytes, PlanSizes::of(&p.manifest, 1), 1.0).unwrap_err();
+    let GpuDecodeError::Graph(msg) = &e else {
+        panic!("{e:?}")
+    };
+    assert!(msg.contains(&name) && msg.contains("Selu"), "{msg}");
+
+    // A slab layout other than the exporter's.
+    let bytes = edited(&p, |nodes| {
+        let t = nodes
+            .iter_mut()
+            .rfind(|n| n.op_type.as_deref() == Some("Transpose"))
+            .unwrap();
+        t.attribute[0].ints.swap(1, 2);
+    });
+    let e = lower(&bytes, PlanSizes::of(&p.manifest, 1), 1.0).unwrap_err();
+    assert!(e.to_string().contains("perm"), "{e}");
+
+    // Sizes other than the manifest's.
+    let mut sizes = PlanSizes::of(&p.manifest, 1);
+    sizes.n_mesh += 1;
+    assert!(lower(&p.decoders, sizes, 1.0).is_err());
+}
+
+#[test]
+fn refuses_a_device_too_small() {
+    let p = package("assets/demo/avatar.travatar");
+    let plan = lower(&p.decoders, PlanSizes::of(&p.manifest, 3), 1.0).unwrap();
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 1 << 20,
+        ..wgpu::Limits::default()
+    };
+    let e = check_limits(&plan, &limits, "a small adapter").unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("max_storage_buffer_binding_size = 1048576")
+            && msg.contains("a small adapter"),
+        "{msg}"
+    );
+}
