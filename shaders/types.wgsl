@@ -1,6 +1,6 @@
 // travatar: the structs and constants the binning (bin.wgsl) and the marcher
 // (raymarch.wgsl) share, defined once. `March` is `MarchUniform` and `Prim`
-// is `PRIM_FLOATS` floats of src/render/pipeline.rs and upload.rs; the tile
+// is `PRIM_FLOATS` floats of src/gpu_decode/prims.rs; the tile
 // side comes from the pipeline as the shader def TILE.
 #define_import_path travatar::types
 

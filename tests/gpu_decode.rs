@@ -7,9 +7,12 @@
 //!
 //! Needs ONNX Runtime as the other decoding tests do (`have_runtime`).
 
+use bevy::math::{Mat3, Vec3};
 use std::path::Path;
 use std::sync::Arc;
 use travatar::core::package::Package;
+use travatar::core::primitives::compose_posed;
+use travatar::gpu_decode::prims::prim_floats;
 use travatar::gpu_decode::{
     DecodeKernels, Deps, GpuDecodeError, GpuDecoder, PlanSizes, check_limits, lower, read_back,
 };
@@ -80,7 +83,13 @@ impl Gpu {
     }
 
     fn decoder(&self, p: &Package, light_batch: usize, gain: f32) -> GpuDecoder {
-        let plan = lower(&p.decoders, PlanSizes::of(&p.manifest, light_batch), gain).unwrap();
+        let plan = lower(
+            &p.decoders,
+            &p.manifest.layout,
+            PlanSizes::of(&p.manifest, light_batch),
+            gain,
+        )
+        .unwrap();
         GpuDecoder::new(&self.device, self.kernels.clone(), plan, &self.adapter).unwrap()
     }
 
@@ -94,6 +103,7 @@ impl Gpu {
                 vertices: read(d.vertices()),
                 transforms: read(d.transforms()),
                 voxels: read(d.voxels()),
+                prims: read(d.prims()),
             },
             run.launches,
         )
@@ -104,15 +114,28 @@ struct DecodeOutputGpu {
     vertices: Vec<f32>,
     transforms: Vec<f32>,
     voxels: Vec<f32>,
+    prims: Vec<f32>,
 }
 
-/// Every output within 1e-4 of the largest magnitude of ORT's.
-fn assert_matches(what: &str, gpu: &DecodeOutputGpu, ort: &DecodeOutput, gain: f32) {
+/// Every output within 1e-4 of the largest magnitude of ORT's, the
+/// primitives as core composes ORT's outputs (identity pose).
+fn assert_matches(what: &str, p: &Package, gpu: &DecodeOutputGpu, ort: &DecodeOutput, gain: f32) {
     let voxels = ort.voxels_rgba_scaled(gain);
+    let vertices: Vec<Vec3> = ort.vertices.chunks_exact(3).map(Vec3::from_slice).collect();
+    let prims = compose_posed(
+        &p.manifest.layout,
+        &vertices,
+        &ort.transforms,
+        Mat3::IDENTITY,
+        Vec3::ZERO,
+    )
+    .unwrap();
+    let prims = prim_floats(&prims);
     for (name, a, b) in [
         ("vertices", &gpu.vertices, &ort.vertices),
         ("transforms", &gpu.transforms, &ort.transforms),
         ("voxels", &gpu.voxels, &voxels),
+        ("primitives", &gpu.prims, &prims),
     ] {
         let (err, at) = max_rel(a, b, 1e-6);
         println!("{what}: {name} max relative error {err:.2e} (at {at})");
@@ -161,6 +184,7 @@ fn against_ort(path: &str) {
         );
         assert_matches(
             &format!("{path} rgb={rgb}"),
+            &p,
             &out,
             &ort.run(&first).unwrap(),
             gain,
@@ -180,6 +204,7 @@ fn against_ort(path: &str) {
         );
         assert_matches(
             &format!("{path} rgb={rgb} relit"),
+            &p,
             &out,
             &ort.run(&relit).unwrap(),
             gain,
@@ -220,7 +245,13 @@ fn refuses_a_graph_it_does_not_run() {
         node.op_type = Some("Selu".into());
         name = node.name.clone().unwrap();
     });
-    let e = lower(&bytes, PlanSizes::of(&p.manifest, 1), 1.0).unwrap_err();
+    let e = lower(
+        &bytes,
+        &p.manifest.layout,
+        PlanSizes::of(&p.manifest, 1),
+        1.0,
+    )
+    .unwrap_err();
     let GpuDecodeError::Graph(msg) = &e else {
         panic!("{e:?}")
     };
@@ -234,19 +265,31 @@ fn refuses_a_graph_it_does_not_run() {
             .unwrap();
         t.attribute[0].ints.swap(1, 2);
     });
-    let e = lower(&bytes, PlanSizes::of(&p.manifest, 1), 1.0).unwrap_err();
+    let e = lower(
+        &bytes,
+        &p.manifest.layout,
+        PlanSizes::of(&p.manifest, 1),
+        1.0,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("perm"), "{e}");
 
     // Sizes other than the manifest's.
     let mut sizes = PlanSizes::of(&p.manifest, 1);
     sizes.n_mesh += 1;
-    assert!(lower(&p.decoders, sizes, 1.0).is_err());
+    assert!(lower(&p.decoders, &p.manifest.layout, sizes, 1.0).is_err());
 }
 
 #[test]
 fn refuses_a_device_too_small() {
     let p = package("assets/demo/avatar.travatar");
-    let plan = lower(&p.decoders, PlanSizes::of(&p.manifest, 3), 1.0).unwrap();
+    let plan = lower(
+        &p.decoders,
+        &p.manifest.layout,
+        PlanSizes::of(&p.manifest, 3),
+        1.0,
+    )
+    .unwrap();
     let limits = wgpu::Limits {
         max_storage_buffer_binding_size: 1 << 20,
         ..wgpu::Limits::default()

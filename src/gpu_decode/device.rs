@@ -25,6 +25,7 @@ pub struct DecodeKernels {
     gemm: wgpu::ComputePipeline,
     conv_transpose: wgpu::ComputePipeline,
     voxels: wgpu::ComputePipeline,
+    compose: wgpu::ComputePipeline,
 }
 
 impl DecodeKernels {
@@ -62,6 +63,10 @@ impl DecodeKernels {
                 "travatar decode voxels",
                 include_str!("../../shaders/decode/voxels.wgsl"),
             ),
+            compose: make(
+                "travatar decode compose",
+                include_str!("../../shaders/decode/compose.wgsl"),
+            ),
         }
     }
 
@@ -71,6 +76,7 @@ impl DecodeKernels {
             Kernel::Gemm => &self.gemm,
             Kernel::ConvTranspose => &self.conv_transpose,
             Kernel::Voxels => &self.voxels,
+            Kernel::Compose => &self.compose,
         }
     }
 }
@@ -198,6 +204,11 @@ impl GpuDecoder {
     /// The voxel buffer the marcher reads (`[n_prim][m^3][rgba]`, f32).
     pub fn voxels(&self) -> &wgpu::Buffer {
         &self.buffers[self.plan.voxels]
+    }
+
+    /// The primitive buffer the marcher reads (`PRIM_FLOATS` each).
+    pub fn prims(&self) -> &wgpu::Buffer {
+        &self.buffers[self.plan.prims]
     }
 
     /// The decoded vertices (`[n_mesh][3]`, model units, before the pose).

@@ -10,11 +10,14 @@
 
 use super::GpuDecodeError;
 use super::plan::{BufferSpec, Deps, ElementOp, Kernel, MAX_RANK, Plan, PlanSizes, Step};
+use super::prims::PRIM_FLOATS;
 use std::collections::{HashMap, HashSet};
 use travatar_core::package::interface::{
     INPUT_LIGHT, INPUT_VIEW_DIR, INPUT_Z, OUTPUT_OPACITY, OUTPUT_RGB, OUTPUT_TRANSFORMS,
     OUTPUT_VERTICES,
 };
+use travatar_core::primitives::PrimitiveLayout;
+use travatar_core::primitives::compose::base_scale;
 use travatar_onnx::proto::{AttributeProto, GraphProto, NodeProto, TensorProto};
 
 /// The most elements one value may have (2^28, 1 GiB of f32): a bound on
@@ -52,8 +55,13 @@ fn contiguous_strides(shape: &[usize]) -> Vec<i64> {
 }
 
 /// Lowers the graph of `bytes` (a `decoders.onnx`) for `sizes`, the
-/// voxel colour times `colour_gain`.
-pub fn lower(bytes: &[u8], sizes: PlanSizes, colour_gain: f32) -> Result<Plan, GpuDecodeError> {
+/// voxel colour times `colour_gain`, the primitives composed on `layout`.
+pub fn lower(
+    bytes: &[u8],
+    layout: &PrimitiveLayout,
+    sizes: PlanSizes,
+    colour_gain: f32,
+) -> Result<Plan, GpuDecodeError> {
     if sizes.light_batch != 1 && sizes.light_batch != 3 {
         return Err(GpuDecodeError::Graph(format!(
             "light batch {} (1 or 3 expected)",
@@ -65,7 +73,7 @@ pub fn lower(bytes: &[u8], sizes: PlanSizes, colour_gain: f32) -> Result<Plan, G
     let graph = model
         .graph
         .ok_or_else(|| GpuDecodeError::Graph("decoders.onnx has no graph".into()))?;
-    Lowering::new(sizes, colour_gain).run(&graph)
+    Lowering::new(sizes, colour_gain).run(&graph, layout)
 }
 
 struct Lowering {
@@ -150,7 +158,7 @@ impl Lowering {
         }
     }
 
-    fn run(mut self, g: &GraphProto) -> Result<Plan, GpuDecodeError> {
+    fn run(mut self, g: &GraphProto, layout: &PrimitiveLayout) -> Result<Plan, GpuDecodeError> {
         for init in &g.initializer {
             let name = init.name.clone().unwrap_or_default();
             let v = self.constant(&name, init, "initializer")?;
@@ -199,6 +207,7 @@ impl Lowering {
         let vertices = self.output(OUTPUT_VERTICES, &[1, s.n_mesh, 3])?;
         let transforms = self.output(OUTPUT_TRANSFORMS, &[1, 9, s.n_prim])?;
         let voxels = self.voxels(&opacity.slab, &rgb.slab)?;
+        let prims = self.compose(layout, vertices, transforms)?;
         Ok(Plan {
             sizes: s,
             buffers: self.buffers,
@@ -207,7 +216,54 @@ impl Lowering {
             vertices,
             transforms,
             voxels,
+            prims,
         })
+    }
+
+    /// The [`Kernel::Compose`] launch and its anchors (10 words per
+    /// primitive, `shaders/decode/compose.wgsl`).
+    fn compose(
+        &mut self,
+        layout: &PrimitiveLayout,
+        vertices: usize,
+        transforms: usize,
+    ) -> Result<usize, GpuDecodeError> {
+        let s = self.sizes;
+        if layout.n_prim() != s.n_prim {
+            return Err(GpuDecodeError::Graph(format!(
+                "the layout has {} primitives where the manifest has {}",
+                layout.n_prim(),
+                s.n_prim
+            )));
+        }
+        let mut anchors = Vec::with_capacity(10 * s.n_prim);
+        for (i, a) in layout.anchors().iter().enumerate() {
+            if let Some(v) = a.vertices.iter().find(|&&v| v as usize >= s.n_mesh) {
+                return Err(GpuDecodeError::Graph(format!(
+                    "primitive {i} of the layout anchors on vertex {v} of {}",
+                    s.n_mesh
+                )));
+            }
+            anchors.extend(a.vertices.map(f32::from_bits));
+            anchors.extend(a.barycentric.to_array());
+            anchors.extend(a.uv_edges[0].to_array());
+            anchors.extend(a.uv_edges[1].to_array());
+        }
+        let anchors = self.buffer("anchors", anchors.len(), Some(anchors));
+        let prims = self.buffer("primitives", s.n_prim * PRIM_FLOATS, None);
+        self.steps.push(Step {
+            kernel: Kernel::Compose,
+            params: vec![
+                s.n_prim as i32,
+                s.n_mesh as i32,
+                base_scale(s.n_prim).to_bits() as i32,
+            ],
+            buffers: vec![anchors, vertices, transforms, prims],
+            threads: s.n_prim as u32,
+            deps: Deps::Z,
+            node: "compose".into(),
+        });
+        Ok(prims)
     }
 
     fn tensor(&self, name: &str, node: &str) -> Result<Tensor, GpuDecodeError> {

@@ -17,12 +17,14 @@
 //! | [`Kernel::ConvTranspose`] | `shaders/decode/conv_transpose.wgsl` | ConvTranspose |
 //! | [`Kernel::Elementwise`] | `shaders/decode/elementwise.wgsl` | Add, Sub, Mul, Div, LeakyRelu, Relu, Transpose, Slice, Concat |
 //! | [`Kernel::Voxels`] | `shaders/decode/voxels.wgsl` | the exporter's slab-to-voxel chain of `opacity` and `rgb` |
+//! | [`Kernel::Compose`] | `shaders/decode/compose.wgsl` | none: `vertices` and `transforms` to the marcher's primitives ([`prims`]), as `travatar_core::primitives::compose_posed` with the identity pose |
 //!
 //! Reshape, Identity and Constant cost nothing.
 
 pub mod device;
 pub mod lower;
 pub mod plan;
+pub mod prims;
 
 pub use device::{DecodeKernels, DecodeRun, GpuDecoder, check_limits, read_back};
 pub use lower::lower;

@@ -45,6 +45,9 @@ pub enum Kernel {
     /// MVP's opacity and RGB slabs to the marcher's interleaved
     /// `[n_prim][z][y][x][rgba]` voxels.
     Voxels,
+    /// Decoded vertices and deltas to the marcher's primitives (local map
+    /// and padded box, model space before the head pose).
+    Compose,
 }
 
 /// Element-wise op codes (`params[2]` of an [`Kernel::Elementwise`] step;
@@ -144,6 +147,9 @@ pub struct Plan {
     /// The marcher's voxels `[n_prim][m^3][rgba]`, colour times the
     /// plan's colour gain, every value clipped at 0 and non-finite ones 0.
     pub voxels: usize,
+    /// The marcher's primitives, `PRIM_FLOATS` floats each
+    /// (`src/render/upload.rs`), in model space before the head pose.
+    pub prims: usize,
 }
 
 impl Plan {

@@ -5,38 +5,17 @@
 use super::extract::ExtractedAvatars;
 use super::pipeline::MarchPipelines;
 use crate::avatar::AvatarFrame;
+use crate::gpu_decode::prims::prim_floats;
 use bevy::math::Vec3;
 use bevy::platform::collections::{HashMap, HashSet};
 use bevy::prelude::*;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use std::sync::Arc;
-use travatar_core::raymarch::bvh::aabb;
-use travatar_core::raymarch::sample::LocalMap;
 
-/// Floats per primitive in the storage buffer: the local map's three rows
-/// `(a_i, b_i)` and the padded model-space box (lo, hi), one vec4 each
-/// (`Prim` of `shaders/types.wgsl`).
-pub const PRIM_FLOATS: usize = 20;
-
-/// The primitives as the shaders read them (the reference's `LocalMap` and
-/// the BVH's padded boxes, so both marchers test the same numbers).
+/// The primitives of `frame` as the shaders read them.
 pub fn gpu_primitives(frame: &AvatarFrame) -> Vec<f32> {
-    let mut out = Vec::with_capacity(frame.primitives().len() * PRIM_FLOATS);
-    for p in frame.primitives() {
-        let map = LocalMap::new(p);
-        let rows = map.a.transpose();
-        for (r, b) in [
-            (rows.x_axis, map.b.x),
-            (rows.y_axis, map.b.y),
-            (rows.z_axis, map.b.z),
-        ] {
-            out.extend_from_slice(&[r.x, r.y, r.z, b]);
-        }
-        let (lo, hi) = aabb(&map);
-        out.extend_from_slice(&[lo.x, lo.y, lo.z, 0.0, hi.x, hi.y, hi.z, 0.0]);
-    }
-    out
+    prim_floats(frame.primitives())
 }
 
 /// One avatar's frame on the GPU.
