@@ -233,6 +233,17 @@ fn edited(p: &Package, f: impl FnOnce(&mut Vec<travatar_onnx::proto::NodeProto>)
     model.encode_to_vec()
 }
 
+/// Why `bytes` (as `p`'s decoders) does not lower.
+fn refusal(p: &Package, bytes: &[u8]) -> GpuDecodeError {
+    lower(
+        bytes,
+        &p.manifest.layout,
+        PlanSizes::of(&p.manifest, 1),
+        1.0,
+    )
+    .unwrap_err()
+}
+
 #[test]
 fn refuses_a_graph_it_does_not_run() {
     let p = package("tests/data/tiny.travatar");
@@ -245,13 +256,7 @@ fn refuses_a_graph_it_does_not_run() {
         node.op_type = Some("Selu".into());
         name = node.name.clone().unwrap();
     });
-    let e = lower(
-        &bytes,
-        &p.manifest.layout,
-        PlanSizes::of(&p.manifest, 1),
-        1.0,
-    )
-    .unwrap_err();
+    let e = refusal(&p, &bytes);
     let GpuDecodeError::Graph(msg) = &e else {
         panic!("{e:?}")
     };
@@ -265,13 +270,7 @@ fn refuses_a_graph_it_does_not_run() {
             .unwrap();
         t.attribute[0].ints.swap(1, 2);
     });
-    let e = lower(
-        &bytes,
-        &p.manifest.layout,
-        PlanSizes::of(&p.manifest, 1),
-        1.0,
-    )
-    .unwrap_err();
+    let e = refusal(&p, &bytes);
     assert!(e.to_string().contains("perm"), "{e}");
 
     // Sizes other than the manifest's.
