@@ -17,6 +17,7 @@
 //! was expected and found; the app keeps running.
 
 use crate::error::report;
+use crate::gpu_decode::{GpuPackage, PlanSizes};
 use crate::runtime::{Decoder, ExpressionModel, RuntimeError, check_package};
 use bevy::asset::io::Reader;
 use bevy::asset::{AssetLoader, LoadContext};
@@ -47,6 +48,8 @@ pub struct AvatarPackage {
     /// The session over `expression.onnx` when the package has one (or why
     /// there is none), for blendshape drives.
     pub expression: Option<Result<Arc<ExpressionModel>, RuntimeError>>,
+    /// What the GPU decoder needs of the package (no ONNX Runtime needed).
+    pub gpu: Arc<GpuPackage>,
 }
 
 impl AvatarPackage {
@@ -89,11 +92,33 @@ impl AvatarPackage {
             Some(Err(e @ RuntimeError::Unavailable(_))) => Some(Err(e)),
             Some(Err(e)) => return Err(refused(e)),
         };
+        let layout = Arc::new(package.manifest.layout.clone());
+        let decoders_onnx: Arc<[u8]> = package.decoders.into();
+        let volradius_mm = package.manifest.config.volradius_mm;
+        let centre = match template.positions.first() {
+            Some(&first) => {
+                let (lo, hi) = template
+                    .positions
+                    .iter()
+                    .fold((first, first), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+                (0.5 * (lo + hi) / volradius_mm).to_array()
+            }
+            None => [0.0; 3],
+        };
+        let gpu = Arc::new(GpuPackage {
+            decoders: decoders_onnx.clone(),
+            layout: layout.clone(),
+            sizes: PlanSizes::of(&package.manifest, 1),
+            display_gain: package.manifest.light_scale.display_gain_or_one(),
+            volradius_mm,
+            centre,
+        });
         Ok(AvatarPackage {
-            layout: Arc::new(package.manifest.layout.clone()),
+            layout,
             manifest: package.manifest,
             template,
-            decoders_onnx: package.decoders.into(),
+            decoders_onnx,
+            gpu,
             expression_onnx: package.expression.map(Into::into),
             decoder,
             expression,

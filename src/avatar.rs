@@ -2,7 +2,8 @@
 //! owns: the [`Avatar`] component and its [`AvatarDrive`], the decoders'
 //! resolved inputs ([`ExpressionInput`], [`ResolvedLight`]), the camera
 //! avatars are decoded for ([`AvatarCamera`], [`main_camera`]), one decoded
-//! frame ([`AvatarFrame`], [`AvatarPrimitives`]) and the system sets the
+//! frame ([`AvatarFrame`], [`AvatarPrimitives`]), a frame decoded on the
+//! GPU ([`GpuDecodeRequest`], [`GpuDecodeReports`]) and the system sets the
 //! sub-plugins run in ([`TravatarSystems`]).
 //!
 //! Feature modules (drive, lighting, decode, render) import from here and
@@ -11,11 +12,13 @@
 mod camera;
 mod component;
 mod frame;
+mod gpu_frame;
 mod inputs;
 mod systems;
 
 pub use camera::{AvatarCamera, main_camera};
 pub use component::{Avatar, AvatarDrive, BankEntry};
 pub use frame::{AvatarFrame, AvatarPrimitives};
+pub use gpu_frame::{DecodeCounts, GpuDecodeReport, GpuDecodeReports, GpuDecodeRequest};
 pub use inputs::{DriveError, ExpressionInput, LightingError, ResolvedLight};
 pub use systems::{TravatarSystems, configure_sets};

@@ -11,7 +11,7 @@
 //! | [`LiveLinkDrivePlugin`] | drives avatars from Live Link Face: a recorded CSV clip ([`LiveLinkCsvDrive`]) or the app's UDP stream ([`LiveLinkUdpDrive`]) |
 //! | `WebcamDrivePlugin` (feature `webcam`) | drives avatars from a webcam through a user-given face-blendshape ONNX model (`drive::webcam`) |
 //! | [`AvatarLightingPlugin`] | turns each avatar's [`AvatarLighting`] (light vector, SH, HDR map, the camera's skybox) into the package's light vector ([`ResolvedLight`]) |
-//! | [`AvatarDecodePlugin`] | runs the package's decoders (ONNX Runtime, [`runtime`]) off the main thread and sets each avatar's [`AvatarPrimitives`] |
+//! | [`AvatarDecodePlugin`] | runs the package's decoders by each avatar's [`DecodeBackend`]: as WGSL compute on the render device ([`gpu_decode`], into the marcher's buffers), or through ONNX Runtime ([`runtime`]) off the main thread into the avatar's [`AvatarPrimitives`] |
 //! | [`TravatarRenderPlugin`] | ray-marches every [`AvatarPrimitives`] entity in every 3D camera, occluding and occluded by the scene's meshes |
 //!
 //! The vocabulary they share ([`Avatar`], its drive and resolved inputs,
@@ -47,7 +47,9 @@ pub use avatar::{
     ExpressionInput, LightingError, ResolvedLight, TravatarSystems, main_camera,
 };
 use bevy::app::{PluginGroup, PluginGroupBuilder};
-pub use decode::{AvatarDecodePlugin, DecodeState};
+pub use decode::{
+    AvatarDecodeBackend, AvatarDecodePlugin, DecodeBackend, DecodeState, ViewRedecodeAngle,
+};
 pub use drive::AvatarDrivePlugin;
 pub use drive::livelink::{
     LiveLinkClip, LiveLinkCsvDrive, LiveLinkDrivePlugin, LiveLinkFrame, LiveLinkUdpDrive,

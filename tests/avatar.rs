@@ -18,7 +18,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use travatar::core::package::{MANIFEST_FILE, Package};
 use travatar::core::raymarch::look_at;
-use travatar::{Avatar, AvatarAssetPlugin, AvatarPackage, AvatarPrimitives, DecodeState};
+use travatar::{
+    Avatar, AvatarAssetPlugin, AvatarPackage, AvatarPrimitives, DecodeBackend, DecodeState,
+};
 
 const FIXTURE: &str = "tests/data/tiny.travatar";
 const TIMEOUT: Duration = Duration::from_secs(120);
@@ -158,15 +160,14 @@ fn loader_refuses_broken_and_mismatched_packages() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
-    if !have_runtime("the_fixture_decodes_and_renders") {
-        return;
-    }
+/// The fixture rendered by `backend` next to a broken package (which only
+/// logs): the picture, linear RGB.
+fn fixture_picture(backend: DecodeBackend) -> Vec<f32> {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = folder("render");
+    let dir = folder(&format!("render-{backend:?}"));
     write_variants(&dir);
     let mut app = app_with_assets(Some(&dir));
+    app.insert_resource(backend);
     let (w, h) = (96, 80);
     let cam = look_at(
         "front",
@@ -195,15 +196,22 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
     finish_plugins(&mut app);
     let f = frames_when(&mut app, &[sink], TIMEOUT, |f| f.avatar_draws == 1).remove(0);
     let world = app.world_mut();
-    let frame = world.get::<AvatarPrimitives>(avatar).unwrap().0.clone();
     let state = world.get::<DecodeState>(avatar).unwrap();
-    eprintln!(
-        "decoded {} primitives, m = {}, in {:?}; bounds {:?}",
-        frame.primitives().len(),
-        frame.m(),
-        state.last_duration,
-        travatar::core::primitives::aabb_of(frame.primitives())
-    );
+    assert_eq!(state.backend, Some(backend), "{:?}", state.error());
+    match backend {
+        DecodeBackend::Ort => {
+            let frame = world.get::<AvatarPrimitives>(avatar).unwrap().0.clone();
+            eprintln!(
+                "decoded {} primitives, m = {}, in {:?}; bounds {:?}",
+                frame.primitives().len(),
+                frame.m(),
+                state.last_duration,
+                travatar::core::primitives::aabb_of(frame.primitives())
+            );
+        }
+        // Nothing comes back to the main world but the report.
+        _ => assert!(world.get::<AvatarPrimitives>(avatar).is_none()),
+    }
     assert!(world.get::<AvatarPrimitives>(other).is_none());
     let report = world.get::<DecodeState>(other).unwrap().error();
     assert!(
@@ -215,7 +223,7 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
         .chunks_exact(3)
         .filter(|p| (0..3).any(|c| (p[c] - bg[c]).abs() > 1e-3))
         .count();
-    eprintln!("{covered} of {} pixels show the avatar", w * h);
+    eprintln!("{backend:?}: {covered} of {} pixels show the avatar", w * h);
     assert!(
         covered > (w * h / 50) as usize,
         "the avatar covers too little"
@@ -225,6 +233,26 @@ fn the_fixture_decodes_and_renders_while_a_broken_package_only_logs() {
         app.update();
     }
     let _ = std::fs::remove_dir_all(&dir);
+    rgb
+}
+
+/// The fixture decodes and renders through ONNX Runtime and on the GPU,
+/// the two pictures within the GPU decoder's bounds (mean < 0.5/255, max
+/// < 4/255 on display values), while a broken package only logs.
+#[test]
+fn the_fixture_decodes_and_renders_on_both_backends_while_a_broken_package_only_logs() {
+    if !have_runtime("the_fixture_decodes_and_renders") {
+        return;
+    }
+    let ort = fixture_picture(DecodeBackend::Ort);
+    let gpu = fixture_picture(DecodeBackend::Gpu);
+    let display = |v: &[f32]| -> Vec<f32> { v.iter().map(|x| 255.0 * x.clamp(0.0, 1.0)).collect() };
+    let (mean, max) = diff(&display(&gpu), &display(&ort));
+    eprintln!("gpu vs ort: mean {mean:.4}/255, max {max:.3}/255");
+    assert!(
+        mean < 0.5 && max < 4.0,
+        "gpu vs ort: mean {mean}/255, max {max}/255"
+    );
 }
 
 /// The B=3 colour decode keeps each channel's own light: a red-only light

@@ -30,7 +30,27 @@ pub use device::{DecodeKernels, DecodeRun, GpuDecoder, check_limits, read_back};
 pub use lower::lower;
 pub use plan::{Deps, Kernel, Plan, PlanSizes};
 
+use std::sync::Arc;
 use travatar_core::package::Manifest;
+use travatar_core::primitives::PrimitiveLayout;
+
+/// What the GPU decoder needs of a package (one per loaded package; its
+/// address tells packages apart).
+#[derive(Debug)]
+pub struct GpuPackage {
+    /// The bytes of `decoders.onnx` (graph and weights).
+    pub decoders: Arc<[u8]>,
+    /// Where each primitive sits on the template.
+    pub layout: Arc<PrimitiveLayout>,
+    /// The sizes, for a light batch of 1.
+    pub sizes: PlanSizes,
+    /// `light_scale.display_gain` (1 when absent).
+    pub display_gain: f32,
+    /// Millimetres per model unit.
+    pub volradius_mm: f32,
+    /// The template's bounds centre, model units (draw order).
+    pub centre: [f32; 3],
+}
 
 /// Why the GPU decoder cannot run a package or an input.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

@@ -6,8 +6,9 @@
 //! - `ExtractSchedule`: [`extract::extract_avatars`], [`extract::extract_limits`];
 //! - `Render`: [`view::enable_depth_sampling`] (`PrepareViews`),
 //!   [`pipeline::specialize_march_pipelines`] (`Queue`),
-//!   [`stats::reset_stats`] (`Prepare`), [`upload::upload_avatars`] then
-//!   [`view::prepare_march_uniforms`] (`PrepareResources`),
+//!   [`stats::reset_stats`] (`Prepare`), [`upload::upload_avatars`],
+//!   [`gpu_decode::decode_on_gpu`] then [`view::prepare_march_uniforms`]
+//!   (`PrepareResources`),
 //!   [`view::prepare_march_bind_groups`] (`PrepareBindGroups`);
 //! - `Core3d`: [`pass::march_pass`] in `Core3dSystems::MainPass`, after
 //!   `main_opaque_pass_3d` (so the opaque depth is final) and before
@@ -25,6 +26,7 @@
 //! Several cameras each run the pass for their own view.
 
 pub mod extract;
+pub mod gpu_decode;
 pub mod pass;
 pub mod pipeline;
 pub mod shaders;
@@ -32,6 +34,7 @@ pub mod stats;
 pub mod upload;
 pub mod view;
 
+use crate::avatar::GpuDecodeReports;
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
 use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::prelude::*;
@@ -71,11 +74,19 @@ pub struct TravatarRenderPlugin;
 impl Plugin for TravatarRenderPlugin {
     fn build(&self, app: &mut App) {
         shaders::embed_shaders(app);
-        let Some(render_app) = app.get_sub_app_mut(RenderApp) else {
+        if app.get_sub_app(RenderApp).is_none() {
             return;
-        };
+        }
+        // One map of GPU decode reports, shared by both worlds (its
+        // presence in the main world says GPU decoding is available).
+        let reports = GpuDecodeReports::default();
+        app.insert_resource(reports.clone());
+        let render_app = app.sub_app_mut(RenderApp);
         render_app
+            .insert_resource(reports)
             .init_resource::<extract::ExtractedAvatars>()
+            .init_resource::<extract::ExtractedGpuDecodes>()
+            .init_gpu_resource::<gpu_decode::GpuDecoders>()
             .init_resource::<stats::MarchStats>()
             .init_resource::<upload::UploadStats>()
             .init_resource::<MarchLimits>()
@@ -94,7 +105,11 @@ impl Plugin for TravatarRenderPlugin {
                     view::enable_depth_sampling.in_set(RenderSystems::PrepareViews),
                     pipeline::specialize_march_pipelines.in_set(RenderSystems::Queue),
                     stats::reset_stats.in_set(RenderSystems::Prepare),
-                    (upload::upload_avatars, view::prepare_march_uniforms)
+                    (
+                        upload::upload_avatars,
+                        gpu_decode::decode_on_gpu,
+                        view::prepare_march_uniforms,
+                    )
                         .chain()
                         .in_set(RenderSystems::PrepareResources),
                     view::prepare_march_bind_groups.in_set(RenderSystems::PrepareBindGroups),

@@ -20,7 +20,8 @@ pub fn gpu_primitives(frame: &AvatarFrame) -> Vec<f32> {
 
 /// One avatar's frame on the GPU.
 pub struct GpuAvatar {
-    frame: Arc<AvatarFrame>,
+    /// The uploaded frame; `None` for the GPU decoder's buffers.
+    frame: Option<Arc<AvatarFrame>>,
     prims: Buffer,
     voxels: Buffer,
     /// Group 1 of both shaders.
@@ -31,6 +32,50 @@ pub struct GpuAvatar {
     pub m: u32,
     /// Centre of the primitives' bounds, model space (draw order).
     pub centre: Vec3,
+}
+
+impl GpuAvatar {
+    /// An avatar drawn from `prims` and `voxels` as the GPU decoder writes
+    /// them (no uploaded frame).
+    pub fn decoded(
+        device: &RenderDevice,
+        layout: &BindGroupLayout,
+        prims: Buffer,
+        voxels: Buffer,
+        n_prim: u32,
+        m: u32,
+        centre: Vec3,
+    ) -> GpuAvatar {
+        let bind_group = avatar_bind_group(device, layout, &prims, &voxels);
+        GpuAvatar {
+            frame: None,
+            prims,
+            voxels,
+            bind_group,
+            n_prim,
+            m,
+            centre,
+        }
+    }
+
+    /// True when it draws the GPU decoder's buffer `voxels`.
+    pub fn draws(&self, voxels: &wgpu::Buffer) -> bool {
+        self.frame.is_none() && *self.voxels == *voxels
+    }
+}
+
+/// Group 1 of both shaders: the primitives and the voxels.
+fn avatar_bind_group(
+    device: &RenderDevice,
+    layout: &BindGroupLayout,
+    prims: &Buffer,
+    voxels: &Buffer,
+) -> BindGroup {
+    device.create_bind_group(
+        "travatar_avatar_bind_group",
+        layout,
+        &BindGroupEntries::sequential((prims.as_entire_binding(), voxels.as_entire_binding())),
+    )
 }
 
 /// The GPU frames, by main-world avatar entity. A GPU resource
@@ -71,20 +116,25 @@ pub fn upload_avatars(
     let live: HashSet<Entity> = extracted.0.iter().map(|a| a.entity).collect();
     gpu.0.retain(|e, _| live.contains(e));
     for a in &extracted.0 {
-        let f = &a.frame;
+        let Some(f) = &a.frame else {
+            continue;
+        };
         let current = gpu.0.get_mut(&a.entity);
-        if current.as_ref().is_some_and(|g| Arc::ptr_eq(&g.frame, f)) {
+        if current
+            .as_ref()
+            .is_some_and(|g| g.frame.as_ref().is_some_and(|g| Arc::ptr_eq(g, f)))
+        {
             continue;
         }
         let prims = gpu_primitives(f);
         let centre = travatar_core::primitives::aabb_of(f.primitives()).center();
-        if let Some(g) = current {
+        if let Some(g) = current.filter(|g| g.frame.is_some()) {
             let same_size = g.prims.size() == (prims.len() * 4) as u64
                 && g.voxels.size() == std::mem::size_of_val(f.voxels()) as u64;
             if same_size {
                 queue.write_buffer(&g.prims, 0, bytemuck::cast_slice(&prims));
                 queue.write_buffer(&g.voxels, 0, bytemuck::cast_slice(f.voxels()));
-                g.frame = f.clone();
+                g.frame = Some(f.clone());
                 g.m = f.m() as u32;
                 g.centre = centre;
                 stats.rewrites += 1;
@@ -93,16 +143,17 @@ pub fn upload_avatars(
         }
         let prims = storage(&device, "travatar_primitives", &prims);
         let voxels = storage(&device, "travatar_voxels", f.voxels());
-        let bind_group = device.create_bind_group(
-            "travatar_avatar_bind_group",
+        let bind_group = avatar_bind_group(
+            &device,
             &cache.get_bind_group_layout(&pipelines.avatar_layout),
-            &BindGroupEntries::sequential((prims.as_entire_binding(), voxels.as_entire_binding())),
+            &prims,
+            &voxels,
         );
         stats.allocations += 1;
         gpu.0.insert(
             a.entity,
             GpuAvatar {
-                frame: f.clone(),
+                frame: Some(f.clone()),
                 prims,
                 voxels,
                 bind_group,

@@ -1,0 +1,88 @@
+//! The seam between the decode plugin and the render plugin for avatars
+//! decoded on the GPU: the main world puts a [`GpuDecodeRequest`] (the
+//! decoders' inputs and the head pose) on the avatar's entity; the render
+//! world runs the package's decoders as compute on its device into the
+//! buffers the marcher reads (no [`crate::AvatarPrimitives`], nothing read
+//! back) and says what it did in the [`GpuDecodeReports`] both worlds share.
+
+use crate::gpu_decode::{Deps, GpuPackage};
+use crate::runtime::DecodeInput;
+use bevy::math::Affine3A;
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// An avatar to decode on the GPU, set by the decode plugin when its
+/// inputs change.
+#[derive(Component, Clone, Debug)]
+pub struct GpuDecodeRequest {
+    /// The package.
+    pub package: Arc<GpuPackage>,
+    /// The decoders' inputs.
+    pub input: DecodeInput,
+    /// The head pose in model units (rotation, translation), applied as
+    /// part of the model matrix: a pose change decodes nothing.
+    pub head_pose: Affine3A,
+    /// Counts the requests of this avatar; a report names the last one it
+    /// ran.
+    pub generation: u64,
+}
+
+/// Decodes of one avatar, by what changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecodeCounts {
+    /// A new expression code: everything ran.
+    pub code: u64,
+    /// Only the view direction (and maybe the light): the appearance ran.
+    pub view: u64,
+    /// Only the light: what the light reaches ran (for the `ours`
+    /// appearance, its linear branch).
+    pub light: u64,
+}
+
+impl DecodeCounts {
+    /// Counts one decode of the inputs in `changed` (nothing for none).
+    pub fn count(&mut self, changed: Deps) {
+        if changed.intersects(Deps::Z) {
+            self.code += 1;
+        } else if changed.intersects(Deps::VIEW) {
+            self.view += 1;
+        } else if changed.intersects(Deps::LIGHT) {
+            self.light += 1;
+        }
+    }
+
+    /// All decodes.
+    pub fn total(&self) -> u64 {
+        self.code + self.view + self.light
+    }
+}
+
+/// What the render world did for one GPU-decoded avatar.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GpuDecodeReport {
+    /// The generation of the last request it handled.
+    pub handled: u64,
+    /// Why it cannot decode this avatar (the graph does not match the
+    /// kernels, the device is too small), until a request succeeds.
+    pub error: Option<String>,
+    /// Decodes run.
+    pub counts: DecodeCounts,
+    /// CPU time of the last decode's recording and submission (the GPU
+    /// runs it asynchronously).
+    pub last_submit: Option<Duration>,
+}
+
+/// The render world's reports, by main-world entity, shared by both worlds
+/// (a resource in each, inserted by the render plugin; its presence in the
+/// main world says that GPU decoding is available).
+#[derive(Resource, Clone, Default, Debug)]
+pub struct GpuDecodeReports(pub Arc<Mutex<HashMap<Entity, GpuDecodeReport>>>);
+
+impl GpuDecodeReports {
+    /// The report of `entity`, if any.
+    pub fn get(&self, entity: Entity) -> Option<GpuDecodeReport> {
+        self.0.lock().ok()?.get(&entity).cloned()
+    }
+}

@@ -1,0 +1,173 @@
+//! The GPU decode of avatars, in the render world: each extracted
+//! [`GpuDecodeRequest`] is run by its avatar's [`GpuDecoder`] (made on
+//! the render device the first time, and again for another package or a
+//! coloured light), in `PrepareResources` before the views are prepared,
+//! so the frame that extracted the request draws its result. The decoder's
+//! primitive and voxel buffers are the avatar's [`GpuAvatar`]: nothing is
+//! read back or uploaded. What ran, or why the package was refused, goes
+//! to the [`GpuDecodeReports`] the main world reads.
+
+use super::extract::ExtractedGpuDecodes;
+use super::pipeline::MarchPipelines;
+use super::upload::{GpuAvatar, GpuAvatars};
+use crate::avatar::{GpuDecodeReports, GpuDecodeRequest};
+use crate::gpu_decode::{DecodeKernels, GpuDecoder, GpuPackage, lower};
+use crate::runtime::{DecodeInput, LightInput};
+use bevy::math::Vec3;
+use bevy::platform::collections::HashMap;
+use bevy::prelude::*;
+use bevy::render::render_resource::{Buffer, PipelineCache};
+use bevy::render::renderer::{RenderAdapterInfo, RenderDevice, RenderQueue};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// One avatar's decoder.
+struct AvatarDecoder {
+    package: Arc<GpuPackage>,
+    /// `None`: refused (the report says why), not tried again for this
+    /// package and light batch.
+    decoder: Option<GpuDecoder>,
+    light_batch: usize,
+    handled: u64,
+}
+
+/// The render world's decoders, by main-world entity, and the kernels
+/// they share. A GPU resource: made again for a recovered device.
+#[derive(Resource, Default)]
+pub struct GpuDecoders {
+    kernels: Option<Arc<DecodeKernels>>,
+    avatars: HashMap<Entity, AvatarDecoder>,
+}
+
+/// `input` for a decoder of `light_batch` (a grey light as three equal
+/// channels for a batch of 3).
+fn batched(input: &DecodeInput, light_batch: usize) -> DecodeInput {
+    match &input.light {
+        LightInput::Grey(l) if light_batch == 3 => DecodeInput {
+            light: LightInput::Rgb([l.clone(), l.clone(), l.clone()]),
+            ..input.clone()
+        },
+        _ => input.clone(),
+    }
+}
+
+/// Runs this frame's GPU decode requests (see the module docs).
+#[allow(clippy::too_many_arguments, reason = "a render system's resources")]
+pub fn decode_on_gpu(
+    extracted: Res<ExtractedGpuDecodes>,
+    mut decoders: ResMut<GpuDecoders>,
+    mut gpu: ResMut<GpuAvatars>,
+    reports: Res<GpuDecodeReports>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    adapter: Res<RenderAdapterInfo>,
+    pipelines: Res<MarchPipelines>,
+    cache: Res<PipelineCache>,
+) {
+    let GpuDecoders { kernels, avatars } = &mut *decoders;
+    let live: Vec<Entity> = extracted.0.iter().map(|(e, _)| *e).collect();
+    avatars.retain(|e, _| live.contains(e));
+    let Ok(mut reports) = reports.0.lock() else {
+        return;
+    };
+    reports.retain(|e, _| live.contains(e));
+    let kernels = kernels.get_or_insert_with(|| Arc::new(DecodeKernels::new(device.wgpu_device())));
+    for (entity, request) in &extracted.0 {
+        let report = reports.entry(*entity).or_default();
+        let batch = request.input.light.batch();
+        let current = avatars
+            .get(entity)
+            .filter(|a| Arc::ptr_eq(&a.package, &request.package) && a.light_batch >= batch);
+        if current.is_none() {
+            let made = make_decoder(&device, kernels, &request.package, batch, &adapter.name);
+            if let Err(e) = &made {
+                report.error = Some(e.clone());
+                report.handled = request.generation;
+            }
+            avatars.insert(
+                *entity,
+                AvatarDecoder {
+                    package: request.package.clone(),
+                    decoder: made.ok(),
+                    light_batch: batch,
+                    handled: 0,
+                },
+            );
+        }
+        let a = avatars.get_mut(entity).expect("inserted above");
+        let Some(decoder) = &mut a.decoder else {
+            report.handled = request.generation;
+            continue;
+        };
+        if a.handled != request.generation {
+            let t0 = Instant::now();
+            let mut encoder = device
+                .wgpu_device()
+                .create_command_encoder(&Default::default());
+            match decoder.decode(
+                &queue,
+                &mut encoder,
+                &batched(&request.input, a.light_batch),
+            ) {
+                Ok(run) => {
+                    queue.submit([encoder.finish()]);
+                    report.counts.count(run.changed);
+                    report.last_submit = Some(t0.elapsed());
+                    report.error = None;
+                }
+                Err(e) => report.error = Some(e.to_string()),
+            }
+            a.handled = request.generation;
+            report.handled = request.generation;
+        }
+        if !gpu.0.get(entity).is_some_and(|g| g.draws(decoder.voxels())) {
+            gpu.0.insert(
+                *entity,
+                drawn(&device, &pipelines, &cache, request, decoder),
+            );
+        }
+    }
+}
+
+/// The decoder of `package` for `light_batch` on the render device, or why
+/// there is none.
+fn make_decoder(
+    device: &RenderDevice,
+    kernels: &Arc<DecodeKernels>,
+    package: &GpuPackage,
+    light_batch: usize,
+    adapter: &str,
+) -> Result<GpuDecoder, String> {
+    let sizes = crate::gpu_decode::PlanSizes {
+        light_batch,
+        ..package.sizes
+    };
+    let plan = lower(
+        &package.decoders,
+        &package.layout,
+        sizes,
+        package.display_gain,
+    )
+    .map_err(|e| e.to_string())?;
+    GpuDecoder::new(device.wgpu_device(), kernels.clone(), plan, adapter).map_err(|e| e.to_string())
+}
+
+/// The avatar the marcher draws from `decoder`'s buffers.
+fn drawn(
+    device: &RenderDevice,
+    pipelines: &MarchPipelines,
+    cache: &PipelineCache,
+    request: &GpuDecodeRequest,
+    decoder: &GpuDecoder,
+) -> GpuAvatar {
+    let s = decoder.plan().sizes;
+    GpuAvatar::decoded(
+        device,
+        &cache.get_bind_group_layout(&pipelines.avatar_layout),
+        Buffer::from(decoder.prims().clone()),
+        Buffer::from(decoder.voxels().clone()),
+        s.n_prim as u32,
+        s.m as u32,
+        Vec3::from_array(request.package.centre),
+    )
+}
