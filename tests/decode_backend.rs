@@ -1,0 +1,216 @@
+//! Decoding by backend in a running app (lavapipe): on the GPU, a head
+//! translation (or a turn under [`ViewRedecodeAngle`]) decodes nothing and
+//! still moves the picture; a light-only change runs only the light's
+//! launches; a bigger turn re-decodes only the appearance; a package the
+//! GPU decoder refuses is decoded through ONNX Runtime under `Auto`, and
+//! reported (the app running on) under `Gpu`.
+
+mod common;
+
+use bevy::prelude::*;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use travatar::core::raymarch::look_at;
+use travatar::{
+    Avatar, AvatarLighting, AvatarPackage, AvatarPrimitives, DecodeBackend, DecodeState,
+    LightSource,
+};
+
+const TIMEOUT: Duration = Duration::from_secs(120);
+
+fn data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
+}
+
+struct Scene {
+    app: App,
+    sink: travatar::headless::CaptureSink,
+    avatar: Entity,
+}
+
+/// The tiny fixture (or `package` under `assets`) in front of a camera,
+/// decoded by `backend`, after its first drawn frame.
+fn scene(backend: DecodeBackend, assets: &Path, package: &str) -> (Scene, Vec<f32>) {
+    let mut app = app_with_assets(Some(assets));
+    app.insert_resource(backend);
+    let (w, h) = (64, 56);
+    let cam = look_at(
+        "front",
+        w,
+        h,
+        1.6 * h as f64,
+        bevy::math::DVec3::new(0.0, 0.0, 1000.0),
+        bevy::math::DVec3::ZERO,
+        bevy::math::DVec3::Y,
+    );
+    let image = target(&mut app, w, h);
+    let sink = spawn_camera(&mut app, &cam, image, [0.0; 3], 0);
+    let handle: Handle<AvatarPackage> = app
+        .world()
+        .resource::<AssetServer>()
+        .load(package.to_string());
+    let avatar = app.world_mut().spawn(Avatar::new(handle)).id();
+    finish_plugins(&mut app);
+    let f = frames_when(&mut app, std::slice::from_ref(&sink), TIMEOUT, |f| {
+        f.avatar_draws == 1
+    })
+    .remove(0);
+    let mut s = Scene { app, sink, avatar };
+    let rgb = if s.state().is_current() {
+        f.to_linear_rgb().unwrap()
+    } else {
+        s.after(|_| {})
+    };
+    (s, rgb)
+}
+
+impl Scene {
+    fn state(&self) -> &DecodeState {
+        self.app.world().get::<DecodeState>(self.avatar).unwrap()
+    }
+
+    /// Changes the avatar, then renders until its decodes are current.
+    fn after(&mut self, f: impl FnOnce(&mut EntityWorldMut)) -> Vec<f32> {
+        f(&mut self.app.world_mut().entity_mut(self.avatar));
+        let e = self.avatar;
+        // The request goes out this update and its report comes back on a
+        // later one; a frame drawn once the state is current shows it.
+        loop {
+            let f = frames_when(
+                &mut self.app,
+                std::slice::from_ref(&self.sink),
+                TIMEOUT,
+                |f| f.avatar_draws == 1,
+            )
+            .remove(0);
+            if self.app.world().get::<DecodeState>(e).unwrap().is_current() {
+                return f.to_linear_rgb().unwrap();
+            }
+        }
+    }
+}
+
+fn moved(a: &[f32], b: &[f32]) -> f32 {
+    diff(a, b).0
+}
+
+#[test]
+fn on_the_gpu_a_pose_decodes_nothing_and_a_light_only_its_branch() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut s, first) = scene(DecodeBackend::Gpu, &data(), "tiny.travatar");
+    let start = s.state().counts;
+    assert_eq!(s.state().backend, Some(DecodeBackend::Gpu));
+    assert_eq!(start.code, 1, "{start:?}");
+
+    // Head translation and a half-degree turn: no decode, the head moves.
+    let shifted = s.after(|e| {
+        let mut a = e.get_mut::<Avatar>().unwrap();
+        a.head_pose.translation = Vec3::new(0.03, 0.0, 0.0);
+        a.head_pose.rotation = Quat::from_rotation_y(0.5f32.to_radians());
+    });
+    assert_eq!(s.state().counts, start, "a pose change decoded");
+    assert!(moved(&first, &shifted) > 1e-3, "the head did not move");
+
+    // A light-only change: one light decode.
+    let relit = s.after(|e| {
+        e.get_mut::<AvatarLighting>().unwrap().exposure_ev = 1.0;
+    });
+    let c = s.state().counts;
+    assert_eq!(
+        (c.code, c.view, c.light),
+        (start.code, start.view, start.light + 1),
+        "{c:?}"
+    );
+    assert!(
+        moved(&shifted, &relit) > 1e-3,
+        "the light did not change the picture"
+    );
+
+    // The first coloured light makes the decoder of three light items (a
+    // full decode); the next colour change runs the light's launches only.
+    let coloured = |rgb: [f32; 3]| {
+        move |e: &mut EntityWorldMut| {
+            e.insert(AvatarLighting::new(LightSource::Uniform(rgb)));
+        }
+    };
+    let warm = s.after(coloured([1.0, 0.4, 0.2]));
+    let c = s.state().counts;
+    let cool = s.after(coloured([0.2, 0.4, 1.0]));
+    let c1 = s.state().counts;
+    assert_eq!(
+        (c1.code, c1.view, c1.light),
+        (c.code, c.view, c.light + 1),
+        "{c1:?}"
+    );
+    let channel = |img: &[f32], k: usize| img.iter().skip(k).step_by(3).sum::<f32>();
+    assert!(channel(&warm, 0) > channel(&cool, 0) && channel(&warm, 2) < channel(&cool, 2));
+
+    // A ten-degree turn: the appearance (view) and the light (the rig's
+    // lights turn with the head), never the geometry.
+    s.after(|e| {
+        e.get_mut::<Avatar>().unwrap().head_pose.rotation =
+            Quat::from_rotation_y(10f32.to_radians());
+    });
+    let c2 = s.state().counts;
+    assert_eq!((c2.code, c2.view), (c1.code, c1.view + 1), "{c2:?}");
+    assert!(s.app.world().get::<AvatarPrimitives>(s.avatar).is_none());
+}
+
+/// The fixture with one LeakyRelu made an Elu (ONNX Runtime runs it, the
+/// GPU decoder does not).
+fn refused_package(dir: &Path) {
+    use prost::Message;
+    use travatar::core::package::{Package, PackageForm};
+    let mut p = Package::read(&data().join("tiny.travatar")).unwrap();
+    let mut model = travatar_onnx::decode(&p.decoders).unwrap();
+    let node = model
+        .graph
+        .as_mut()
+        .unwrap()
+        .node
+        .iter_mut()
+        .find(|n| n.op_type.as_deref() == Some("LeakyRelu"))
+        .unwrap();
+    node.op_type = Some("Elu".into());
+    p.decoders = model.encode_to_vec();
+    std::fs::create_dir_all(dir).unwrap();
+    p.write(&dir.join("elu.travatar"), PackageForm::Zip)
+        .unwrap();
+}
+
+#[test]
+fn a_package_the_gpu_refuses_decodes_through_onnx_runtime_under_auto() {
+    if !have_runtime("a_package_the_gpu_refuses") {
+        return;
+    }
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::temp_dir().join(format!("travatar-refused-{}", std::process::id()));
+    refused_package(&dir);
+    let (s, _) = scene(DecodeBackend::Auto, &dir, "elu.travatar");
+    assert_eq!(s.state().backend, Some(DecodeBackend::Ort));
+    assert!(s.app.world().get::<AvatarPrimitives>(s.avatar).is_some());
+
+    // Forced onto the GPU: an error that names the node, the app runs on.
+    let mut app = app_with_assets(Some(&dir));
+    app.insert_resource(DecodeBackend::Gpu);
+    let handle: Handle<AvatarPackage> = app.world().resource::<AssetServer>().load("elu.travatar");
+    let e = app.world_mut().spawn(Avatar::new(handle)).id();
+    finish_plugins(&mut app);
+    let t0 = std::time::Instant::now();
+    let error = loop {
+        app.update();
+        if let Some(err) = app.world().get::<DecodeState>(e).unwrap().error() {
+            break err.to_string();
+        }
+        assert!(t0.elapsed() < TIMEOUT, "no error reported");
+    };
+    assert!(
+        error.contains("Elu") && error.contains("GPU decoder"),
+        "{error}"
+    );
+    for _ in 0..3 {
+        app.update();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
