@@ -5,7 +5,8 @@
 //!
 //! ```sh
 //! cargo run --release --example picture -- --package assets/demo/avatar.travatar \
-//!     --data DATASET [--test K] [--camera 400001] [--out target/picture.png]
+//!     --data DATASET [--test K] [--camera 400001] [--out target/picture.png] \
+//!     [--decode auto|gpu|ort]
 //! ```
 //!
 //! Prints the mean and largest difference of plugin and eval on the head
@@ -25,6 +26,7 @@ struct Args {
     test: usize,
     camera: String,
     out: PathBuf,
+    decode: travatar::DecodeBackend,
 }
 
 fn parse() -> Result<Args, String> {
@@ -34,6 +36,7 @@ fn parse() -> Result<Args, String> {
         test: 0,
         camera: "400001".into(),
         out: PathBuf::from("target/picture.png"),
+        decode: travatar::DecodeBackend::Auto,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -48,9 +51,10 @@ fn parse() -> Result<Args, String> {
             }
             "--camera" => a.camera = value()?,
             "--out" => a.out = value()?.into(),
+            "--decode" => a.decode = travatar::DecodeBackend::parse(&value()?)?,
             other => {
                 return Err(format!(
-                    "unknown argument {other:?}; usage: picture --data DATASET [--package P] [--test K] [--camera NAME] [--out PNG]"
+                    "unknown argument {other:?}; usage: picture --data DATASET [--package P] [--test K] [--camera NAME] [--out PNG] [--decode auto|gpu|ort]"
                 ));
             }
         }
@@ -63,7 +67,7 @@ fn parse() -> Result<Args, String> {
 
 fn run() -> Result<(), String> {
     let a = parse()?;
-    let p = picture::one_picture(&a.package, &a.data, a.test, &a.camera)?;
+    let p = picture::one_picture(&a.package, &a.data, a.test, &a.camera, a.decode)?;
     let (mean, max) = p.head_difference(&p.plugin, &p.eval);
     let (mean_gt, _) = p.head_difference(&p.eval, &p.truth);
     println!(

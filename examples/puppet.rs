@@ -289,6 +289,7 @@ fn main() -> ExitCode {
 fn run_window(args: &PuppetArgs) -> Result<(), String> {
     let (dir, file) = args.common.asset_location()?;
     let mut app = App::new();
+    app.insert_resource(args.common.decode);
     app.add_plugins(DefaultPlugins.set(AssetPlugin {
         file_path: dir.to_string_lossy().into_owned(),
         ..default()

@@ -24,6 +24,7 @@ use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use travatar::DecodeBackend;
 use travatar::headless::{CaptureSink, capture_target, headless_app};
 use travatar::lighting::LightingCache;
 use travatar::{Avatar, AvatarLighting, AvatarPackage, LightSource};
@@ -146,7 +147,7 @@ fn main() -> ExitCode {
     let result = Args::parse("relight").and_then(|args| {
         let (dir, file) = args.asset_location()?;
         if !args.headless {
-            return run_window(&dir, &file);
+            return run_window(&dir, &file, args.decode);
         }
         let mut app = headless_app(Some(&dir));
         let (w, h) = args.size;
@@ -179,8 +180,9 @@ fn main() -> ExitCode {
 }
 
 #[cfg(feature = "window")]
-fn run_window(dir: &Path, file: &str) -> Result<(), String> {
+fn run_window(dir: &Path, file: &str, decode: DecodeBackend) -> Result<(), String> {
     let mut app = App::new();
+    app.insert_resource(decode);
     app.add_plugins(DefaultPlugins.set(AssetPlugin {
         file_path: dir.to_string_lossy().into_owned(),
         ..default()
@@ -197,7 +199,7 @@ fn run_window(dir: &Path, file: &str) -> Result<(), String> {
 }
 
 #[cfg(not(feature = "window"))]
-fn run_window(_dir: &Path, _file: &str) -> Result<(), String> {
+fn run_window(_dir: &Path, _file: &str, _decode: DecodeBackend) -> Result<(), String> {
     Err(
         "this build has no window: run with `--headless`, or build with `--features window` \
          (winit, X11)"

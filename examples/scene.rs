@@ -20,6 +20,7 @@ use bevy::core_pipeline::tonemapping::Tonemapping;
 use bevy::prelude::*;
 use common::{Args, Orbit, run_headless};
 use std::process::ExitCode;
+use travatar::DecodeBackend;
 use travatar::headless::{CaptureSink, capture_target, headless_app, render_to_image};
 use travatar::{Avatar, AvatarCamera, AvatarPackage};
 
@@ -125,7 +126,7 @@ fn main() -> ExitCode {
     let result = Args::parse("scene").and_then(|args| {
         let (dir, file) = args.asset_location()?;
         if !args.headless {
-            return run_window(&dir, &file);
+            return run_window(&dir, &file, args.decode);
         }
         let mut app = headless_app(Some(&dir));
         let (w, h) = args.size;
@@ -152,8 +153,9 @@ fn main() -> ExitCode {
 }
 
 #[cfg(feature = "window")]
-fn run_window(dir: &std::path::Path, file: &str) -> Result<(), String> {
+fn run_window(dir: &std::path::Path, file: &str, decode: DecodeBackend) -> Result<(), String> {
     let mut app = App::new();
+    app.insert_resource(decode);
     app.add_plugins(DefaultPlugins.set(AssetPlugin {
         file_path: dir.to_string_lossy().into_owned(),
         ..default()
@@ -166,7 +168,7 @@ fn run_window(dir: &std::path::Path, file: &str) -> Result<(), String> {
 }
 
 #[cfg(not(feature = "window"))]
-fn run_window(_dir: &std::path::Path, _file: &str) -> Result<(), String> {
+fn run_window(_dir: &std::path::Path, _file: &str, _decode: DecodeBackend) -> Result<(), String> {
     Err(
         "this build has no window: run with `--headless`, or build with `--features window` \
          (winit, X11)"

@@ -10,6 +10,8 @@
 #[path = "../examples/common/picture.rs"]
 mod picture;
 
+use travatar::DecodeBackend;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -107,26 +109,32 @@ fn the_plugin_shows_what_eval_renders() {
         sums[2] > 1.1 * sums[0] && sums[0] > sums[1],
         "sunset's channels differ, so the picture tells them apart: {sums:?}"
     );
-    let p = picture::one_picture(&pkg, &data, sunset, "400001").unwrap();
-    assert_eq!((p.env.as_str(), p.camera.as_str()), ("sunset", "400001"));
-    assert_eq!(p.truth.len(), p.eval.len());
-    let (mean, max) = p.head_difference(&p.plugin, &p.eval);
-    let head = p.head_pixels();
-    let m = p.head_mean(&p.eval);
-    eprintln!(
-        "plugin vs eval on {head} head pixels: mean {:.3}/255, max {:.2}/255; eval's head mean {m:?}",
-        mean * 255.0,
-        max * 255.0
-    );
-    assert!(
-        head > p.width * p.height / 20,
-        "the head covers {head} of {} pixels",
-        p.width * p.height
-    );
-    assert!(m.iter().all(|v| *v > 0.01), "the head is lit: {m:?}");
-    assert!(
-        m[2] > 1.05 * m[0],
-        "the briefly trained head is near grey, so it shows the light's blue: {m:?}"
-    );
-    assert!(mean < 1.0 / 255.0, "plugin vs eval: mean {mean}, max {max}");
+    // Decoded on the GPU and through ONNX Runtime: the same picture.
+    for decode in [DecodeBackend::Gpu, DecodeBackend::Ort] {
+        let p = picture::one_picture(&pkg, &data, sunset, "400001", decode).unwrap();
+        assert_eq!((p.env.as_str(), p.camera.as_str()), ("sunset", "400001"));
+        assert_eq!(p.truth.len(), p.eval.len());
+        let (mean, max) = p.head_difference(&p.plugin, &p.eval);
+        let head = p.head_pixels();
+        let m = p.head_mean(&p.eval);
+        eprintln!(
+            "{decode:?}: plugin vs eval on {head} head pixels: mean {:.3}/255, max {:.2}/255; eval's head mean {m:?}",
+            mean * 255.0,
+            max * 255.0
+        );
+        assert!(
+            head > p.width * p.height / 20,
+            "the head covers {head} of {} pixels",
+            p.width * p.height
+        );
+        assert!(m.iter().all(|v| *v > 0.01), "the head is lit: {m:?}");
+        assert!(
+            m[2] > 1.05 * m[0],
+            "the briefly trained head is near grey, so it shows the light's blue: {m:?}"
+        );
+        assert!(
+            mean < 1.0 / 255.0,
+            "{decode:?}: plugin vs eval: mean {mean}, max {max}"
+        );
+    }
 }

@@ -1,5 +1,6 @@
 //! What the examples share: the command line (`[PACKAGE] [--headless]
-//! [--frames N] [--out DIR] [--size WxH]`), the package path split into an
+//! [--frames N] [--out DIR] [--size WxH] [--decode auto|gpu|ort]`), the
+//! package path split into an
 //! asset folder and a file, and the headless frame loop (each frame waits
 //! for the decode of its own inputs, never for a fixed frame count).
 
@@ -7,7 +8,7 @@ use bevy::prelude::*;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use travatar::headless::{CaptureSink, SETTLED_UPDATES, finish_plugins};
-use travatar::{Avatar, AvatarPackage, DecodeState};
+use travatar::{Avatar, AvatarPackage, DecodeBackend, DecodeState};
 
 /// Where `cargo xtask demo` exports its avatar.
 pub const DEFAULT_PACKAGE: &str = "assets/demo/avatar.travatar";
@@ -24,6 +25,8 @@ pub struct Args {
     pub out: PathBuf,
     /// Their size.
     pub size: (u32, u32),
+    /// Where the avatar is decoded (`--decode`, default auto).
+    pub decode: DecodeBackend,
 }
 
 impl Args {
@@ -49,6 +52,7 @@ impl Args {
             frames: 6,
             out: PathBuf::from(format!("target/{name}")),
             size: (640, 640),
+            decode: DecodeBackend::Auto,
         };
         let mut it = args.into_iter();
         while let Some(arg) = it.next() {
@@ -61,6 +65,7 @@ impl Args {
                         .map_err(|e| format!("--frames: {e}"))?
                 }
                 "--out" => a.out = PathBuf::from(value("--out")?),
+                "--decode" => a.decode = DecodeBackend::parse(&value("--decode")?)?,
                 "--size" => {
                     let v = value("--size")?;
                     let (w, h) = v
@@ -74,7 +79,7 @@ impl Args {
                 "-h" | "--help" => {
                     return Err(format!(
                         "usage: {name} [PACKAGE] [--headless] [--frames N] [--out DIR] \
-                         [--size WxH]{usage}"
+                         [--size WxH] [--decode auto|gpu|ort]{usage}"
                     ));
                 }
                 s if s.starts_with("--") => {
@@ -108,8 +113,10 @@ impl Args {
 /// Renders `args.frames` frames of `app` (which must show one [`Avatar`])
 /// into `DIR/<name>_0000.png`, ...: `setup(world, k)` sets frame `k` up,
 /// then the app is updated until the avatar's decode of those inputs is
-/// applied and the frame is captured. Without ONNX Runtime the frames show
-/// the scene alone (said once); a package that fails to load is an error.
+/// applied and the frame is captured. Decodes by `args.decode`; where ONNX
+/// Runtime decodes and is missing, the frames show the scene alone (said
+/// once); a package that fails to load, or one `--decode gpu` refuses, is
+/// an error.
 pub fn run_headless(
     mut app: App,
     args: &Args,
@@ -118,6 +125,7 @@ pub fn run_headless(
     mut setup: impl FnMut(&mut World, u32) -> String,
 ) -> Result<(), String> {
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    app.insert_resource(args.decode);
     finish_plugins(&mut app);
     let mut warned = false;
     for k in 0..args.frames {
@@ -129,7 +137,7 @@ pub fn run_headless(
             app.update();
             let captured = sink.take();
             let world = app.world_mut();
-            let (model, done) = {
+            let (model, done, on_gpu, error) = {
                 let (avatar, state) = world
                     .query::<(&Avatar, Option<&DecodeState>)>()
                     .single(world)
@@ -137,17 +145,26 @@ pub fn run_headless(
                 (
                     avatar.package.clone(),
                     state.is_some_and(DecodeState::is_current),
+                    state.is_some_and(|s| s.backend == Some(DecodeBackend::Gpu)),
+                    state.and_then(|s| s.error().map(str::to_string)),
                 )
             };
+            if args.decode == DecodeBackend::Gpu
+                && let Some(e) = error
+            {
+                return Err(format!("--decode gpu: {e}"));
+            }
             if let Some(bevy::asset::LoadState::Failed(e)) =
                 world.resource::<AssetServer>().get_load_state(&model)
             {
                 return Err(format!("the package did not load: {e}"));
             }
+            // ONNX Runtime missing matters only where it decodes.
             let no_decoder = world
                 .resource::<Assets<AvatarPackage>>()
                 .get(&model)
-                .and_then(|m| m.decoder.as_ref().err().cloned());
+                .and_then(|m| m.decoder.as_ref().err().cloned())
+                .filter(|_| !on_gpu && args.decode != DecodeBackend::Gpu);
             if let Some(why) = &no_decoder
                 && !warned
             {

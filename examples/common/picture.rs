@@ -23,6 +23,7 @@ use bevy::render::render_resource::{TextureFormat, TextureUsages};
 use bevy::render::view::Msaa;
 use std::path::Path;
 use std::time::{Duration, Instant};
+use travatar::DecodeBackend;
 use travatar::coords::{MM_TO_M, opencv_camera};
 use travatar::core::dataset::Dataset;
 use travatar::core::envmap::LightVector;
@@ -103,6 +104,7 @@ pub fn one_picture(
     data: &Path,
     test: usize,
     camera: &str,
+    decode: DecodeBackend,
 ) -> Result<Picture, String> {
     let ds = Dataset::open(data).map_err(|e| e.to_string())?;
     let t = ds.test_frames().get(test).ok_or_else(|| {
@@ -159,6 +161,7 @@ pub fn one_picture(
         .to_string_lossy()
         .into_owned();
     let mut app = headless_app_with(Some(dir), false);
+    app.insert_resource(decode);
     let image = {
         let mut img =
             Image::new_target_texture(cam.width, cam.height, TextureFormat::Rgba32Float, None);
