@@ -5,7 +5,7 @@
 //! buffers and only the launches they reach recorded.
 
 use super::GpuDecodeError;
-use super::plan::{Deps, Kernel, Plan};
+use super::plan::{Deps, Kernel, Plan, Stage, Step};
 use crate::runtime::{DecodeInput, LightInput};
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
@@ -226,15 +226,14 @@ impl GpuDecoder {
         self.last = None;
     }
 
-    /// Writes the inputs of `input` that differ from the last decode's and
-    /// records the launches they reach into `encoder` (nothing when nothing
-    /// changed). The caller submits `encoder` after this call.
-    pub fn decode(
+    /// Writes the inputs of `input` that differ from the last decode's to
+    /// their buffers and returns which changed (all of them at the first
+    /// decode); [`GpuDecoder::encode_stage`] then records what they reach.
+    pub fn prepare(
         &mut self,
         queue: &wgpu::Queue,
-        encoder: &mut wgpu::CommandEncoder,
         input: &DecodeInput,
-    ) -> Result<DecodeRun, GpuDecodeError> {
+    ) -> Result<Deps, GpuDecodeError> {
         let s = self.plan.sizes;
         let light: Vec<f32> = match &input.light {
             LightInput::Grey(l) if s.light_batch == 1 => l.clone(),
@@ -271,28 +270,58 @@ impl GpuDecoder {
             queue.write_buffer(&self.buffers[bv], 0, bytemuck::cast_slice(&input.view_dir));
             changed = changed.union(Deps::VIEW);
         }
-        if self.last.is_none() {
-            changed = Deps::ALL;
-        }
         self.last = Some(input.clone());
+        Ok(changed)
+    }
+
+    /// Launches of `stage` that inputs `changed` reach.
+    pub fn launches(&self, stage: Stage, changed: Deps) -> usize {
+        self.stage_steps(stage, changed).count()
+    }
+
+    fn stage_steps(&self, stage: Stage, changed: Deps) -> impl Iterator<Item = (usize, &Step)> {
+        self.plan
+            .steps
+            .iter()
+            .enumerate()
+            .filter(move |(_, s)| Stage::of(s) == stage && s.runs_for(changed))
+    }
+
+    /// Records the launches of `stage` that inputs `changed` reach into
+    /// `pass`; returns how many.
+    pub fn encode_stage(&self, pass: &mut wgpu::ComputePass, stage: Stage, changed: Deps) -> usize {
+        let mut n = 0;
+        for (i, step) in self.stage_steps(stage, changed) {
+            let groups = step.threads.div_ceil(WORKGROUP).max(1);
+            let x = groups.min(MAX_GROUPS_X);
+            let y = groups.div_ceil(x);
+            pass.set_pipeline(self.kernels.pipeline(step.kernel));
+            pass.set_bind_group(0, &self.bind_groups[i], &[]);
+            pass.dispatch_workgroups(x, y, 1);
+            n += 1;
+        }
+        n
+    }
+
+    /// [`GpuDecoder::prepare`], then every stage that has launches as a
+    /// compute pass of `encoder` (which the caller submits).
+    pub fn decode(
+        &mut self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        input: &DecodeInput,
+    ) -> Result<DecodeRun, GpuDecodeError> {
+        let changed = self.prepare(queue, input)?;
         let mut launches = 0;
-        if changed != Deps::NONE {
+        for stage in Stage::ALL {
+            if self.launches(stage, changed) == 0 {
+                continue;
+            }
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("travatar decode"),
+                label: Some(stage.label()),
                 timestamp_writes: None,
             });
-            for (i, step) in self.plan.steps.iter().enumerate() {
-                if !step.deps.intersects(changed) {
-                    continue;
-                }
-                let groups = step.threads.div_ceil(WORKGROUP).max(1);
-                let x = groups.min(MAX_GROUPS_X);
-                let y = groups.div_ceil(x);
-                pass.set_pipeline(self.kernels.pipeline(step.kernel));
-                pass.set_bind_group(0, &self.bind_groups[i], &[]);
-                pass.dispatch_workgroups(x, y, 1);
-                launches += 1;
-            }
+            launches += self.encode_stage(&mut pass, stage, changed);
         }
         Ok(DecodeRun { changed, launches })
     }

@@ -9,7 +9,7 @@
 //! chain that is not the exporter's, is refused with the node's name.
 
 use super::GpuDecodeError;
-use super::plan::{BufferSpec, Deps, ElementOp, Kernel, MAX_RANK, Plan, PlanSizes, Step};
+use super::plan::{BufferSpec, Deps, ElementOp, Kernel, MAX_RANK, Plan, PlanSizes, Stage, Step};
 use super::prims::PRIM_FLOATS;
 use std::collections::{HashMap, HashSet};
 use travatar_core::package::interface::{
@@ -208,6 +208,8 @@ impl Lowering {
         let transforms = self.output(OUTPUT_TRANSFORMS, &[1, 9, s.n_prim])?;
         let voxels = self.voxels(&opacity.slab, &rgb.slab)?;
         let prims = self.compose(layout, vertices, transforms)?;
+        // Stable: the graph's order within a stage.
+        self.steps.sort_by_key(Stage::of);
         Ok(Plan {
             sizes: s,
             buffers: self.buffers,

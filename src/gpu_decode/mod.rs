@@ -28,7 +28,7 @@ pub mod prims;
 
 pub use device::{DecodeKernels, DecodeRun, GpuDecoder, check_limits, read_back};
 pub use lower::lower;
-pub use plan::{Deps, Kernel, Plan, PlanSizes};
+pub use plan::{Deps, Kernel, Plan, PlanSizes, Stage};
 
 use std::sync::Arc;
 use travatar_core::package::Manifest;

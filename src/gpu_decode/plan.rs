@@ -50,6 +50,59 @@ pub enum Kernel {
     Compose,
 }
 
+/// The stages of a decode, in the order they run, one compute pass each
+/// (so each can be timed): a step's stage is [`Stage::of`] its kernel and
+/// dependencies, and a plan's steps are sorted by stage, which keeps them
+/// in dependency order (a step depends only on values of its own or
+/// earlier stages).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Stage {
+    /// What depends on the code only: mesh, transforms, opacity (and
+    /// constants).
+    Geometry,
+    /// What the view reaches but not the light: the appearance gates.
+    Appearance,
+    /// What the light reaches (for `ours`, the linear light branch).
+    Light,
+    /// The slabs to the marcher's voxels.
+    Voxels,
+    /// The primitives' composition.
+    Compose,
+}
+
+impl Stage {
+    /// Every stage, in order.
+    pub const ALL: [Stage; 5] = [
+        Stage::Geometry,
+        Stage::Appearance,
+        Stage::Light,
+        Stage::Voxels,
+        Stage::Compose,
+    ];
+
+    /// The stage of `step`.
+    pub fn of(step: &Step) -> Stage {
+        match step.kernel {
+            Kernel::Voxels => Stage::Voxels,
+            Kernel::Compose => Stage::Compose,
+            _ if step.deps.intersects(Deps::LIGHT) => Stage::Light,
+            _ if step.deps.intersects(Deps::VIEW) => Stage::Appearance,
+            _ => Stage::Geometry,
+        }
+    }
+
+    /// Its compute pass's label (and render diagnostic's name).
+    pub fn label(self) -> &'static str {
+        match self {
+            Stage::Geometry => "travatar_decode_geometry",
+            Stage::Appearance => "travatar_decode_appearance",
+            Stage::Light => "travatar_decode_light",
+            Stage::Voxels => "travatar_decode_voxels",
+            Stage::Compose => "travatar_decode_compose",
+        }
+    }
+}
+
 /// Element-wise op codes (`params[2]` of an [`Kernel::Elementwise`] step;
 /// the same numbers as `shaders/decode/elementwise.wgsl`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -104,6 +157,13 @@ pub struct Step {
 }
 
 impl Step {
+    /// True when the step runs for new inputs `changed`: it depends on
+    /// one of them, or on nothing at all and everything is new (a first
+    /// decode).
+    pub fn runs_for(&self, changed: Deps) -> bool {
+        self.deps.intersects(changed) || (self.deps == Deps::NONE && changed == Deps::ALL)
+    }
+
     /// The buffer the step writes.
     pub fn output(&self) -> usize {
         *self.buffers.last().expect("a step writes a buffer")

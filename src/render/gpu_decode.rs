@@ -5,18 +5,22 @@
 //! so the frame that extracted the request draws its result. The decoder's
 //! primitive and voxel buffers are the avatar's [`GpuAvatar`]: nothing is
 //! read back or uploaded. What ran, or why the package was refused, goes
-//! to the [`GpuDecodeReports`] the main world reads.
+//! to the [`GpuDecodeReports`] the main world reads. Each decode stage is
+//! a compute pass with a render diagnostic span (`travatar_decode_*`,
+//! GPU time where the adapter has timestamp queries and
+//! `RenderDiagnosticsPlugin` runs).
 
 use super::extract::ExtractedGpuDecodes;
 use super::pipeline::MarchPipelines;
 use super::upload::{GpuAvatar, GpuAvatars};
 use crate::avatar::{GpuDecodeReports, GpuDecodeRequest};
-use crate::gpu_decode::{DecodeKernels, GpuDecoder, GpuPackage, lower};
+use crate::gpu_decode::{DecodeKernels, GpuDecoder, GpuPackage, Stage, lower};
 use crate::runtime::{DecodeInput, LightInput};
 use bevy::math::Vec3;
 use bevy::platform::collections::HashMap;
 use bevy::prelude::*;
-use bevy::render::render_resource::{Buffer, PipelineCache};
+use bevy::render::diagnostic::{DiagnosticsRecorder, RecordDiagnostics};
+use bevy::render::render_resource::{Buffer, ComputePassDescriptor, PipelineCache};
 use bevy::render::renderer::{RenderAdapterInfo, RenderDevice, RenderQueue};
 use std::sync::Arc;
 use std::time::Instant;
@@ -63,6 +67,7 @@ pub fn decode_on_gpu(
     adapter: Res<RenderAdapterInfo>,
     pipelines: Res<MarchPipelines>,
     cache: Res<PipelineCache>,
+    recorder: Option<Res<DiagnosticsRecorder>>,
 ) {
     let GpuDecoders { kernels, avatars } = &mut *decoders;
     let live: Vec<Entity> = extracted.0.iter().map(|(e, _)| *e).collect();
@@ -104,14 +109,23 @@ pub fn decode_on_gpu(
             let mut encoder = device
                 .wgpu_device()
                 .create_command_encoder(&Default::default());
-            match decoder.decode(
-                &queue,
-                &mut encoder,
-                &batched(&request.input, a.light_batch),
-            ) {
-                Ok(run) => {
+            match decoder.prepare(&queue, &batched(&request.input, a.light_batch)) {
+                Ok(changed) => {
+                    let diagnostics = recorder.as_deref();
+                    for stage in Stage::ALL {
+                        if decoder.launches(stage, changed) == 0 {
+                            continue;
+                        }
+                        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+                            label: Some(stage.label()),
+                            timestamp_writes: None,
+                        });
+                        let span = diagnostics.pass_span(&mut pass, stage.label());
+                        decoder.encode_stage(&mut pass, stage, changed);
+                        span.end(&mut pass);
+                    }
                     queue.submit([encoder.finish()]);
-                    report.counts.count(run.changed);
+                    report.counts.count(changed);
                     report.last_submit = Some(t0.elapsed());
                     report.error = None;
                 }

@@ -3,7 +3,8 @@
 //! (far to near) it bins the primitives into screen tiles (three compute
 //! dispatches, bin.wgsl), then ray-marches every pixel with a fullscreen
 //! triangle (raymarch.wgsl) blended premultiplied over the view target, the
-//! depth buffer of the opaque pass ending the rays.
+//! depth buffer of the opaque pass ending the rays. Both passes carry render
+//! diagnostic spans (`travatar_bin`, `travatar_march`).
 
 use super::pipeline::{BIN_WORKGROUP, MarchPipelines};
 use super::stats::MarchStats;
@@ -11,6 +12,7 @@ use super::upload::GpuAvatars;
 use super::view::ViewAvatarDraws;
 use bevy::prelude::*;
 use bevy::render::camera::ExtractedCamera;
+use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::{ComputePassDescriptor, PipelineCache, RenderPassDescriptor};
 use bevy::render::renderer::{RenderContext, ViewQuery};
 use bevy::render::view::ViewTarget;
@@ -33,6 +35,8 @@ pub fn march_pass(
     ) else {
         return;
     };
+    let diagnostics = ctx.diagnostic_recorder();
+    let diagnostics = diagnostics.as_deref();
     {
         let encoder = ctx.command_encoder();
         for d in &draws.draws {
@@ -42,6 +46,7 @@ pub fn march_pass(
             label: Some("travatar_bin"),
             timestamp_writes: None,
         });
+        let span = diagnostics.pass_span(&mut pass, "travatar_bin");
         for d in &draws.draws {
             let Some(a) = gpu.0.get(&d.avatar) else {
                 continue;
@@ -56,6 +61,7 @@ pub fn march_pass(
             pass.set_pipeline(fill);
             pass.dispatch_workgroups(groups, 1, 1);
         }
+        span.end(&mut pass);
     }
     let color = [Some(target.get_color_attachment())];
     let mut pass = ctx.begin_tracked_render_pass(RenderPassDescriptor {
@@ -66,6 +72,7 @@ pub fn march_pass(
         occlusion_query_set: None,
         multiview_mask: None,
     });
+    let span = diagnostics.pass_span(&mut pass, "travatar_march");
     if let Some(viewport) = camera.viewport.as_ref() {
         pass.set_camera_viewport(viewport);
     }
@@ -80,4 +87,5 @@ pub fn march_pass(
         pass.draw(0..3, 0..1);
         stats.draws += 1;
     }
+    span.end(&mut pass);
 }
