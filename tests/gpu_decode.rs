@@ -14,7 +14,8 @@ use travatar::core::package::Package;
 use travatar::core::primitives::compose_posed;
 use travatar::gpu_decode::prims::prim_floats;
 use travatar::gpu_decode::{
-    DecodeKernels, Deps, GpuDecodeError, GpuDecoder, PlanSizes, check_limits, lower, read_back,
+    DecodeKernels, Deps, GpuDecodeError, GpuDecoder, Kernel, PlanSizes, check_limits, lower,
+    read_back,
 };
 use travatar::runtime::{DecodeInput, DecodeOutput, Decoder, LightInput};
 
@@ -175,6 +176,17 @@ fn against_ort(path: &str) {
     let gain = p.manifest.light_scale.display_gain_or_one();
     for rgb in [false, true] {
         let mut d = gpu.decoder(&p, if rgb { 3 } else { 1 }, gain);
+        // Three light items: the RGB slab's last convolution computes each
+        // item's own colour only.
+        let m = p.manifest.config.m as i32;
+        let per_channel = d
+            .plan()
+            .steps
+            .iter()
+            .filter(|s| s.kernel == Kernel::ConvTranspose && s.params[15] == m)
+            .count();
+        assert_eq!(per_channel, rgb as usize, "per-channel convolutions");
+        println!("{path} rgb={rgb}: plan {} MB", d.plan().bytes() / 1_000_000);
         let first = input(&p, 11, rgb);
         let (out, launches) = gpu.decode(&mut d, &first);
         assert_eq!(

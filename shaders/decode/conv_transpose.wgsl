@@ -5,7 +5,10 @@
 //
 // params: [0] B, [1] C_in, [2] H_in, [3] W_in, [4] C_out, [5] H_out,
 //         [6] W_out, [7] kh, [8] kw, [9] stride y, [10] stride x,
-//         [11] pad top, [12] pad left, [13] has bias.
+//         [11] pad top, [12] pad left, [13] has bias, [14] W's C_out,
+//         [15] channel offset per batch item (0; m where item b computes
+//         only the output channels b m .. (b + 1) m, the RGB slab per
+//         channel: C_out [4] is then m).
 
 @group(0) @binding(0) var<storage, read> p: array<i32>;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
@@ -31,9 +34,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let oy = (i / wout) % hout;
     let co = (i / (wout * hout)) % cout;
     let b = i / (wout * hout * cout);
+    let wcout = p[14];
+    let cw = co + b * p[15];
     var acc = 0.0;
     if p[13] != 0 {
-        acc = bias[co];
+        acc = bias[cw];
     }
     for (var ky = 0; ky < kh; ky++) {
         let ty = oy + p[11] - ky;
@@ -48,11 +53,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             }
             let ix = tx / p[10];
             var xi = ((b * cin) * hin + iy) * win + ix;
-            var wi = (co * kh + ky) * kw + kx;
+            var wi = (cw * kh + ky) * kw + kx;
             for (var ci = 0; ci < cin; ci++) {
                 acc += x[xi] * w[wi];
                 xi += hin * win;
-                wi += cout * kh * kw;
+                wi += wcout * kh * kw;
             }
         }
     }

@@ -5,7 +5,9 @@
 // item c when the light batch is 3 (item 0 otherwise); every value is
 // clipped at 0 (non-finite: 0) and the colour is times the gain.
 //
-// params: [0] n_prim, [1] m, [2] k, [3] rgb light batch, [4] gain (f32 bits).
+// params: [0] n_prim, [1] m, [2] k, [3] light items of the rgb slab (3:
+// colour c from item c; 1: one item, or the slab stored per channel, whose
+// layout is one item's), [4] gain (f32 bits).
 
 @group(0) @binding(0) var<storage, read> p: array<i32>;
 @group(0) @binding(1) var<storage, read> opacity: array<f32>;

@@ -35,9 +35,45 @@ enum Val {
 
 #[derive(Clone, Debug)]
 struct Tensor {
+    /// The ONNX shape.
     shape: Vec<usize>,
     buffer: usize,
     deps: Deps,
+    /// `Some(m)`: a `[3, 3m, H, W]` value of the RGB slab chain stored
+    /// "per channel" as `[3, m, H, W]`, item `c` holding only its own
+    /// colour's channels `c m .. (c + 1) m` (the rest is never read; see
+    /// [`lower`]).
+    diag: Option<usize>,
+}
+
+impl Tensor {
+    /// The shape an element-wise launch writing this value iterates over
+    /// (its storage shape).
+    fn stored_shape(&self) -> Vec<usize> {
+        match self.diag {
+            Some(m) => {
+                let mut s = self.shape.clone();
+                s[1] = m;
+                s
+            }
+            None => self.shape.clone(),
+        }
+    }
+
+    /// Strides reading this value, broadcast to the output `out` (ONNX
+    /// shape), over the output's storage shape: for a per-channel output
+    /// (`diag` of `m`), item `c` reads its own channels of a full operand
+    /// (batch stride plus `m` channel strides).
+    fn read_strides(&self, out: &[usize], out_diag: Option<usize>) -> Vec<i64> {
+        if self.diag.is_some() {
+            return contiguous_strides(&self.stored_shape());
+        }
+        let mut s = broadcast_strides(&self.shape, out);
+        if let Some(m) = out_diag {
+            s[0] += m as i64 * s[1];
+        }
+        s
+    }
 }
 
 fn numel(shape: &[usize]) -> usize {
@@ -73,7 +109,78 @@ pub fn lower(
     let graph = model
         .graph
         .ok_or_else(|| GpuDecodeError::Graph("decoders.onnx has no graph".into()))?;
-    Lowering::new(sizes, colour_gain).run(&graph, layout)
+    let first = Lowering::new(sizes, colour_gain, HashSet::new());
+    if sizes.light_batch == 1 {
+        return first.run(&graph, layout).map(|(plan, _)| plan);
+    }
+    // With three light items, the RGB slab's chain from its last
+    // transposed convolution is computed per channel: item c only needs
+    // colour c (a third of the work and memory of that chain; the paper
+    // preset's full slab would be 302 MB).
+    let (_, shapes) = first.run(&graph, layout)?;
+    let region = per_channel_region(&graph, &shapes, sizes);
+    Lowering::new(sizes, colour_gain, region)
+        .run(&graph, layout)
+        .map(|(plan, _)| plan)
+}
+
+/// The values of the RGB slab chain that can be computed per channel:
+/// from the slab back through element-wise ops to (and including) the
+/// transposed convolution that makes them, each of the full `[3, 3m, S, S]`
+/// shape and read only by values of the region (or the slab chain).
+fn per_channel_region(
+    g: &GraphProto,
+    shapes: &HashMap<String, Vec<usize>>,
+    s: PlanSizes,
+) -> HashSet<String> {
+    let side = s.prim_grid() * s.m;
+    let full = [3, 3 * s.m, side, side];
+    let Ok(slab) = slab_chain(g, &producers_of(g), OUTPUT_RGB, 3, s).map(|c| c.slab) else {
+        return HashSet::new();
+    };
+    let producers = producers_of(g);
+    let consumers = |v: &str| -> Vec<&NodeProto> {
+        g.node
+            .iter()
+            .filter(|n| n.input.iter().any(|i| i == v))
+            .collect()
+    };
+    let mut region = HashSet::new();
+    let mut todo = vec![slab.clone()];
+    while let Some(v) = todo.pop() {
+        if region.contains(&v) || shapes.get(&v).map(Vec::as_slice) != Some(&full[..]) {
+            continue;
+        }
+        let Some(&i) = producers.get(v.as_str()) else {
+            continue;
+        };
+        let n = &g.node[i];
+        let op = n.op_type.as_deref().unwrap_or("");
+        let elementwise = matches!(op, "Add" | "Sub" | "Mul" | "Div" | "LeakyRelu" | "Relu");
+        if !elementwise && op != "ConvTranspose" {
+            continue;
+        }
+        let read_inside = v == slab
+            || consumers(&v)
+                .iter()
+                .all(|c| c.output.iter().all(|o| region.contains(o)));
+        if !read_inside {
+            continue;
+        }
+        region.insert(v);
+        if elementwise {
+            todo.extend(n.input.iter().cloned());
+        }
+    }
+    region
+}
+
+fn producers_of(g: &GraphProto) -> HashMap<&str, usize> {
+    g.node
+        .iter()
+        .enumerate()
+        .flat_map(|(i, n)| n.output.iter().map(move |o| (o.as_str(), i)))
+        .collect()
 }
 
 struct Lowering {
@@ -82,6 +189,10 @@ struct Lowering {
     buffers: Vec<BufferSpec>,
     steps: Vec<Step>,
     values: HashMap<String, Val>,
+    /// The values computed per channel ([`Tensor::diag`]).
+    per_channel: HashSet<String>,
+    /// Every computed value's shape (for [`per_channel_region`]).
+    shapes: HashMap<String, Vec<usize>>,
 }
 
 /// The slab chain of one voxel output, as matched.
@@ -105,13 +216,15 @@ fn attr<'a>(n: &'a NodeProto, name: &str) -> Option<&'a AttributeProto> {
 }
 
 impl Lowering {
-    fn new(sizes: PlanSizes, gain: f32) -> Self {
+    fn new(sizes: PlanSizes, gain: f32, per_channel: HashSet<String>) -> Self {
         Lowering {
             sizes,
             gain,
             buffers: Vec::new(),
             steps: Vec::new(),
             values: HashMap::new(),
+            per_channel,
+            shapes: HashMap::new(),
         }
     }
 
@@ -147,6 +260,7 @@ impl Lowering {
                 shape,
                 buffer,
                 deps: Deps::NONE,
+                diag: None,
             }))
         } else if let Some(v) = t.i64_values() {
             Ok(Val::Ints(v))
@@ -158,7 +272,13 @@ impl Lowering {
         }
     }
 
-    fn run(mut self, g: &GraphProto, layout: &PrimitiveLayout) -> Result<Plan, GpuDecodeError> {
+    /// The plan, and every computed value's shape.
+    #[allow(clippy::type_complexity, reason = "a plan and its shapes")]
+    fn run(
+        mut self,
+        g: &GraphProto,
+        layout: &PrimitiveLayout,
+    ) -> Result<(Plan, HashMap<String, Vec<usize>>), GpuDecodeError> {
         for init in &g.initializer {
             let name = init.name.clone().unwrap_or_default();
             let v = self.constant(&name, init, "initializer")?;
@@ -187,15 +307,11 @@ impl Lowering {
                     shape,
                     buffer,
                     deps,
+                    diag: None,
                 }),
             );
         }
-        let producers: HashMap<&str, usize> = g
-            .node
-            .iter()
-            .enumerate()
-            .flat_map(|(i, n)| n.output.iter().map(move |o| (o.as_str(), i)))
-            .collect();
+        let producers = producers_of(g);
         let opacity = slab_chain(g, &producers, OUTPUT_OPACITY, 1, s)?;
         let rgb = slab_chain(g, &producers, OUTPUT_RGB, 3, s)?;
         let skip: HashSet<usize> = opacity.nodes.iter().chain(&rgb.nodes).copied().collect();
@@ -210,7 +326,7 @@ impl Lowering {
         let prims = self.compose(layout, vertices, transforms)?;
         // Stable: the graph's order within a stage.
         self.steps.sort_by_key(Stage::of);
-        Ok(Plan {
+        let plan = Plan {
             sizes: s,
             buffers: self.buffers,
             steps: self.steps,
@@ -219,7 +335,8 @@ impl Lowering {
             transforms,
             voxels,
             prims,
-        })
+        };
+        Ok((plan, self.shapes))
     }
 
     /// The [`Kernel::Compose`] launch and its anchors (10 words per
@@ -268,7 +385,20 @@ impl Lowering {
         Ok(prims)
     }
 
+    /// A value stored in full (every op but the element-wise ones).
     fn tensor(&self, name: &str, node: &str) -> Result<Tensor, GpuDecodeError> {
+        let t = self.tensor_any(name, node)?;
+        if t.diag.is_some() {
+            return Err(err(
+                node,
+                format!("reads {name}, which is computed per channel"),
+            ));
+        }
+        Ok(t)
+    }
+
+    /// A value, full or per channel.
+    fn tensor_any(&self, name: &str, node: &str) -> Result<Tensor, GpuDecodeError> {
         match self.values.get(name) {
             Some(Val::Tensor(t)) => Ok(t.clone()),
             Some(Val::Ints(_)) => Err(err(node, format!("{name} is int64 where float32 is read"))),
@@ -320,13 +450,17 @@ impl Lowering {
             ));
         }
         let out = n.output.first().cloned().unwrap_or_default();
-        let buffer = self.buffer(&out, numel(&shape), None);
+        let diag = self.per_channel.contains(&out).then_some(self.sizes.m);
+        let len = numel(&shape) / if diag.is_some() { 3 } else { 1 };
+        let buffer = self.buffer(&out, len, None);
         let t = Tensor {
             shape,
             buffer,
             deps,
+            diag,
         };
-        self.values.insert(out, Val::Tensor(t.clone()));
+        self.values.insert(out.clone(), Val::Tensor(t.clone()));
+        self.shapes.insert(out, t.shape.clone());
         Ok(t)
     }
 
@@ -371,8 +505,8 @@ impl Lowering {
                 self.alias(n, Tensor { shape, ..x });
             }
             "Add" | "Sub" | "Mul" | "Div" => {
-                let a = self.tensor(input(0)?, &node)?;
-                let b = self.tensor(input(1)?, &node)?;
+                let a = self.tensor_any(input(0)?, &node)?;
+                let b = self.tensor_any(input(1)?, &node)?;
                 let code = match op {
                     "Add" => ElementOp::Add,
                     "Sub" => ElementOp::Sub,
@@ -381,20 +515,21 @@ impl Lowering {
                 };
                 let shape = broadcast(&a.shape, &b.shape).map_err(|m| err(&node, m))?;
                 let out = self.result(n, shape.clone(), a.deps.union(b.deps))?;
-                let sa = broadcast_strides(&a.shape, &shape);
-                let sb = broadcast_strides(&b.shape, &shape);
+                let sa = a.read_strides(&shape, out.diag);
+                let sb = b.read_strides(&shape, out.diag);
+                let stored = out.stored_shape();
                 self.elementwise(
                     &node,
                     code,
                     0.0,
-                    &shape,
+                    &stored,
                     (&a, 0, &sa),
                     Some((&b, 0, &sb)),
-                    (&out, 0, &contiguous_strides(&shape)),
+                    (&out, 0, &contiguous_strides(&stored)),
                 )?;
             }
             "LeakyRelu" | "Relu" => {
-                let a = self.tensor(input(0)?, &node)?;
+                let a = self.tensor_any(input(0)?, &node)?;
                 let (code, alpha) = if op == "Relu" {
                     (ElementOp::Relu, 0.0)
                 } else {
@@ -403,10 +538,19 @@ impl Lowering {
                         attr(n, "alpha").and_then(|a| a.f).unwrap_or(0.01),
                     )
                 };
-                let shape = a.shape.clone();
-                let out = self.result(n, shape.clone(), a.deps)?;
-                let s = contiguous_strides(&shape);
-                self.elementwise(&node, code, alpha, &shape, (&a, 0, &s), None, (&out, 0, &s))?;
+                let out = self.result(n, a.shape.clone(), a.deps)?;
+                let sa = a.read_strides(&a.shape, out.diag);
+                let stored = out.stored_shape();
+                let so = contiguous_strides(&stored);
+                self.elementwise(
+                    &node,
+                    code,
+                    alpha,
+                    &stored,
+                    (&a, 0, &sa),
+                    None,
+                    (&out, 0, &so),
+                )?;
             }
             "Transpose" => {
                 let a = self.tensor(input(0)?, &node)?;
@@ -744,11 +888,16 @@ impl Lowering {
         }
         let deps = deps_of([Some(&x), Some(&w), bias.as_ref()]);
         let out = self.result(n, vec![b, cout, oh, ow], deps)?;
-        let params = [b, cin, h, wd, cout, oh, ow, kh, kw]
+        // Per channel: item i computes output channels i m .. (i + 1) m.
+        let (computed, per_item) = match out.diag {
+            Some(m) => (m, m),
+            None => (cout, 0),
+        };
+        let params = [b, cin, h, wd, computed, oh, ow, kh, kw]
             .into_iter()
             .map(|v| v as i32)
             .chain([strides[0], strides[1], pads[0], pads[1]].map(|v| v as i32))
-            .chain([bias.is_some() as i32])
+            .chain([bias.is_some() as i32, cout as i32, per_item as i32])
             .collect();
         self.steps.push(Step {
             kernel: Kernel::ConvTranspose,
@@ -759,7 +908,7 @@ impl Lowering {
                 bias.as_ref().map_or(w.buffer, |t| t.buffer),
                 out.buffer,
             ],
-            threads: (b * cout * oh * ow) as u32,
+            threads: (b * computed * oh * ow) as u32,
             deps,
             node: node.to_string(),
         });
@@ -771,7 +920,7 @@ impl Lowering {
         let k = s.prim_grid();
         let (o, c) = (
             self.tensor(opacity, OUTPUT_OPACITY)?,
-            self.tensor(rgb, OUTPUT_RGB)?,
+            self.tensor_any(rgb, OUTPUT_RGB)?,
         );
         let km = k * s.m;
         if o.shape != [1, s.m, km, km] {
@@ -791,13 +940,16 @@ impl Lowering {
         }
         let len = s.n_prim * s.m.pow(3) * 4;
         let buffer = self.buffer("voxels", len, None);
+        // Stored per channel, the slab is laid out as one item's full
+        // slab: channel c m + z of item c is at plane c m + z.
+        let item_stride = if c.diag.is_some() { 1 } else { lb };
         self.steps.push(Step {
             kernel: Kernel::Voxels,
             params: vec![
                 s.n_prim as i32,
                 s.m as i32,
                 k as i32,
-                lb as i32,
+                item_stride as i32,
                 self.gain.to_bits() as i32,
             ],
             buffers: vec![o.buffer, c.buffer, buffer],

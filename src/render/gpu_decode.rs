@@ -1,8 +1,11 @@
 //! The GPU decode of avatars, in the render world: each extracted
-//! [`GpuDecodeRequest`] is run by its avatar's [`GpuDecoder`] (made on
+//! [`GpuDecodeRequest`] is given to its avatar's [`GpuDecoder`] (made on
 //! the render device the first time, and again for another package or a
-//! coloured light), in `PrepareResources` before the views are prepared,
-//! so the frame that extracted the request draws its result. The decoder's
+//! coloured light) in `PrepareResources` ([`decode_on_gpu`]: its new inputs
+//! written), and the launches they reach are recorded and submitted in the
+//! `RenderGraph` schedule before the cameras' passes
+//! ([`submit_gpu_decodes`]), so the frame that extracted the request draws
+//! its result. The decoder's
 //! primitive and voxel buffers are the avatar's [`GpuAvatar`]: nothing is
 //! read back or uploaded. What ran, or why the package was refused, goes
 //! to the [`GpuDecodeReports`] the main world reads. Each decode stage is
@@ -14,7 +17,7 @@ use super::extract::ExtractedGpuDecodes;
 use super::pipeline::MarchPipelines;
 use super::upload::{GpuAvatar, GpuAvatars};
 use crate::avatar::{GpuDecodeReports, GpuDecodeRequest};
-use crate::gpu_decode::{DecodeKernels, GpuDecoder, GpuPackage, Stage, lower};
+use crate::gpu_decode::{DecodeKernels, Deps, GpuDecoder, GpuPackage, Stage, lower};
 use crate::runtime::{DecodeInput, LightInput};
 use bevy::math::Vec3;
 use bevy::platform::collections::HashMap;
@@ -33,6 +36,9 @@ struct AvatarDecoder {
     decoder: Option<GpuDecoder>,
     light_batch: usize,
     handled: u64,
+    /// The inputs written this frame and not yet encoded
+    /// ([`submit_gpu_decodes`]).
+    pending: Option<Deps>,
 }
 
 /// The render world's decoders, by main-world entity, and the kernels
@@ -67,7 +73,6 @@ pub fn decode_on_gpu(
     adapter: Res<RenderAdapterInfo>,
     pipelines: Res<MarchPipelines>,
     cache: Res<PipelineCache>,
-    recorder: Option<Res<DiagnosticsRecorder>>,
 ) {
     let GpuDecoders { kernels, avatars } = &mut *decoders;
     let live: Vec<Entity> = extracted.0.iter().map(|(e, _)| *e).collect();
@@ -96,6 +101,7 @@ pub fn decode_on_gpu(
                     decoder: made.ok(),
                     light_batch: batch,
                     handled: 0,
+                    pending: None,
                 },
             );
         }
@@ -105,28 +111,10 @@ pub fn decode_on_gpu(
             continue;
         };
         if a.handled != request.generation {
-            let t0 = Instant::now();
-            let mut encoder = device
-                .wgpu_device()
-                .create_command_encoder(&Default::default());
             match decoder.prepare(&queue, &batched(&request.input, a.light_batch)) {
                 Ok(changed) => {
-                    let diagnostics = recorder.as_deref();
-                    for stage in Stage::ALL {
-                        if decoder.launches(stage, changed) == 0 {
-                            continue;
-                        }
-                        let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
-                            label: Some(stage.label()),
-                            timestamp_writes: None,
-                        });
-                        let span = diagnostics.pass_span(&mut pass, stage.label());
-                        decoder.encode_stage(&mut pass, stage, changed);
-                        span.end(&mut pass);
-                    }
-                    queue.submit([encoder.finish()]);
+                    a.pending = Some(changed);
                     report.counts.count(changed);
-                    report.last_submit = Some(t0.elapsed());
                     report.error = None;
                 }
                 Err(e) => report.error = Some(e.to_string()),
@@ -139,6 +127,52 @@ pub fn decode_on_gpu(
                 *entity,
                 drawn(&device, &pipelines, &cache, request, decoder),
             );
+        }
+    }
+}
+
+/// Records the decodes [`decode_on_gpu`] prepared, one compute pass per
+/// stage with a render diagnostic span, and submits them before the
+/// cameras' passes (`RenderGraph` schedule, before `camera_driver`).
+pub fn submit_gpu_decodes(
+    mut decoders: ResMut<GpuDecoders>,
+    reports: Res<GpuDecodeReports>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    recorder: Option<Res<DiagnosticsRecorder>>,
+) {
+    let t0 = Instant::now();
+    let mut encoder = device
+        .wgpu_device()
+        .create_command_encoder(&Default::default());
+    let diagnostics = recorder.as_deref();
+    let mut decoded = Vec::new();
+    for (entity, a) in &mut decoders.avatars {
+        let (Some(changed), Some(decoder)) = (a.pending.take(), &a.decoder) else {
+            continue;
+        };
+        for stage in Stage::ALL {
+            if decoder.launches(stage, changed) == 0 {
+                continue;
+            }
+            let mut pass = encoder.begin_compute_pass(&ComputePassDescriptor {
+                label: Some(stage.label()),
+                timestamp_writes: None,
+            });
+            let span = diagnostics.pass_span(&mut pass, stage.label());
+            decoder.encode_stage(&mut pass, stage, changed);
+            span.end(&mut pass);
+        }
+        decoded.push(*entity);
+    }
+    if decoded.is_empty() {
+        return;
+    }
+    queue.submit([encoder.finish()]);
+    let took = t0.elapsed();
+    if let Ok(mut reports) = reports.0.lock() {
+        for e in decoded {
+            reports.entry(e).or_default().last_submit = Some(took);
         }
     }
 }

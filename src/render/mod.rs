@@ -10,6 +10,8 @@
 //!   [`gpu_decode::decode_on_gpu`] then [`view::prepare_march_uniforms`]
 //!   (`PrepareResources`),
 //!   [`view::prepare_march_bind_groups`] (`PrepareBindGroups`);
+//! - `RenderGraph`: [`gpu_decode::submit_gpu_decodes`] (`Render`, before
+//!   the camera driver);
 //! - `Core3d`: [`pass::march_pass`] in `Core3dSystems::MainPass`, after
 //!   `main_opaque_pass_3d` (so the opaque depth is final) and before
 //!   `main_transparent_pass_3d`.
@@ -36,9 +38,11 @@ pub mod view;
 
 use crate::avatar::GpuDecodeReports;
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
+use bevy::core_pipeline::schedule::camera_driver;
 use bevy::core_pipeline::{Core3d, Core3dSystems};
 use bevy::prelude::*;
 use bevy::render::render_resource::SpecializedRenderPipelines;
+use bevy::render::renderer::{RenderGraph, RenderGraphSystems};
 use bevy::render::{ExtractSchedule, GpuResourceAppExt, Render, RenderApp, RenderSystems};
 
 /// Limits of the marcher's per-ray work, a main-world resource (extracted
@@ -114,6 +118,12 @@ impl Plugin for TravatarRenderPlugin {
                         .in_set(RenderSystems::PrepareResources),
                     view::prepare_march_bind_groups.in_set(RenderSystems::PrepareBindGroups),
                 ),
+            )
+            .add_systems(
+                RenderGraph,
+                gpu_decode::submit_gpu_decodes
+                    .in_set(RenderGraphSystems::Render)
+                    .before(camera_driver),
             )
             .add_systems(
                 Core3d,
