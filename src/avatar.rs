@@ -19,6 +19,8 @@ mod systems;
 pub use camera::{AvatarCamera, main_camera};
 pub use component::{Avatar, AvatarDrive, BankEntry};
 pub use frame::{AvatarFrame, AvatarPrimitives};
-pub use gpu_frame::{DecodeCounts, GpuDecodeReport, GpuDecodeReports, GpuDecodeRequest};
+pub use gpu_frame::{
+    DecodeCounts, GpuDecodeReport, GpuDecodeReports, GpuDecodeRequest, RenderAdapterKind,
+};
 pub use inputs::{DriveError, ExpressionInput, LightingError, ResolvedLight};
 pub use systems::{TravatarSystems, configure_sets};

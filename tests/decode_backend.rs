@@ -1,9 +1,10 @@
 //! Decoding by backend in a running app (lavapipe): on the GPU, a head
 //! translation (or a turn under [`ViewRedecodeAngle`]) decodes nothing and
 //! still moves the picture; a light-only change runs only the light's
-//! launches; a bigger turn re-decodes only the appearance; a package the
-//! GPU decoder refuses is decoded through ONNX Runtime under `Auto`, and
-//! reported (the app running on) under `Gpu`.
+//! launches; a bigger turn re-decodes only the appearance; `Auto` decodes
+//! through ONNX Runtime on a software adapter, on the GPU on a hardware
+//! one, and turns to ONNX Runtime for a package the GPU decoder refuses,
+//! which `Gpu` reports (the app running on).
 
 mod common;
 
@@ -11,6 +12,7 @@ use bevy::prelude::*;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use travatar::avatar::RenderAdapterKind;
 use travatar::core::raymarch::look_at;
 use travatar::{
     Avatar, AvatarLighting, AvatarPackage, AvatarPrimitives, DecodeBackend, DecodeState,
@@ -30,8 +32,15 @@ struct Scene {
 }
 
 /// The tiny fixture (or `package` under `assets`) in front of a camera,
-/// decoded by `backend`, after its first drawn frame.
-fn scene(backend: DecodeBackend, assets: &Path, package: &str) -> (Scene, Vec<f32>) {
+/// decoded by `backend`, after its first drawn frame; `hardware`: the
+/// decode plugin is told the adapter is a hardware one (lavapipe is not),
+/// so that `Auto` tries the GPU first.
+fn scene(
+    backend: DecodeBackend,
+    assets: &Path,
+    package: &str,
+    hardware: bool,
+) -> (Scene, Vec<f32>) {
     let mut app = app_with_assets(Some(assets));
     app.insert_resource(backend);
     let (w, h) = (64, 56);
@@ -52,6 +61,10 @@ fn scene(backend: DecodeBackend, assets: &Path, package: &str) -> (Scene, Vec<f3
         .load(package.to_string());
     let avatar = app.world_mut().spawn(Avatar::new(handle)).id();
     finish_plugins(&mut app);
+    if hardware {
+        let mut kind = app.world_mut().resource_mut::<RenderAdapterKind>();
+        kind.software = false;
+    }
     let f = frames_when(&mut app, std::slice::from_ref(&sink), TIMEOUT, |f| {
         f.avatar_draws == 1
     })
@@ -98,7 +111,7 @@ fn moved(a: &[f32], b: &[f32]) -> f32 {
 #[test]
 fn on_the_gpu_a_pose_decodes_nothing_and_a_light_only_its_branch() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (mut s, first) = scene(DecodeBackend::Gpu, &data(), "tiny.travatar");
+    let (mut s, first) = scene(DecodeBackend::Gpu, &data(), "tiny.travatar", false);
     let start = s.state().counts;
     assert_eq!(s.state().backend, Some(DecodeBackend::Gpu));
     assert_eq!(start.code, 1, "{start:?}");
@@ -187,9 +200,19 @@ fn a_package_the_gpu_refuses_decodes_through_onnx_runtime_under_auto() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("travatar-refused-{}", std::process::id()));
     refused_package(&dir);
-    let (s, _) = scene(DecodeBackend::Auto, &dir, "elu.travatar");
+    // On a software adapter (lavapipe) Auto decodes through ONNX Runtime.
+    let (s, _) = scene(DecodeBackend::Auto, &data(), "tiny.travatar", false);
+    assert_eq!(s.state().backend, Some(DecodeBackend::Ort));
+    drop(s);
+    // On a hardware one it tries the GPU, which refuses the Elu, and turns
+    // to ONNX Runtime.
+    let (s, _) = scene(DecodeBackend::Auto, &dir, "elu.travatar", true);
     assert_eq!(s.state().backend, Some(DecodeBackend::Ort));
     assert!(s.app.world().get::<AvatarPrimitives>(s.avatar).is_some());
+    drop(s);
+    let (s, _) = scene(DecodeBackend::Auto, &data(), "tiny.travatar", true);
+    assert_eq!(s.state().backend, Some(DecodeBackend::Gpu));
+    drop(s);
 
     // Forced onto the GPU: an error that names the node, the app runs on.
     let mut app = app_with_assets(Some(&dir));

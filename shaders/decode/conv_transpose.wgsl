@@ -40,18 +40,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if p[13] != 0 {
         acc = bias[cw];
     }
-    for (var ky = 0; ky < kh; ky++) {
-        let ty = oy + p[11] - ky;
-        if ty < 0 || ty % p[9] != 0 || ty / p[9] >= hin {
+    // Only the taps with (o + pad - k) a multiple of the stride reach this
+    // output: k = (o + pad) mod s, then every s-th, while o + pad - k >= 0.
+    let ty0 = oy + p[11];
+    let tx0 = ox + p[12];
+    for (var ky = ty0 % p[9]; ky < kh && ky <= ty0; ky += p[9]) {
+        let iy = (ty0 - ky) / p[9];
+        if iy >= hin {
             continue;
         }
-        let iy = ty / p[9];
-        for (var kx = 0; kx < kw; kx++) {
-            let tx = ox + p[12] - kx;
-            if tx < 0 || tx % p[10] != 0 || tx / p[10] >= win {
+        for (var kx = tx0 % p[10]; kx < kw && kx <= tx0; kx += p[10]) {
+            let ix = (tx0 - kx) / p[10];
+            if ix >= win {
                 continue;
             }
-            let ix = tx / p[10];
             var xi = ((b * cin) * hin + iy) * win + ix;
             var wi = (cw * kh + ky) * kw + kx;
             for (var ci = 0; ci < cin; ci++) {

@@ -4,7 +4,8 @@
 // strides is Transpose, Slice and Concat. Op codes: ElementOp in
 // src/gpu_decode/plan.rs.
 //
-// params: [0] count, [1] rank (8), [2] op, [3] alpha (f32 bits),
+// params: [0] count, [1] rank (the last `rank` of the 8 axes are walked),
+//         [2] op, [3] alpha (f32 bits),
 //         [4] a offset, [5] b offset, [6] out offset, [7] unused,
 //         [8..16] shape, [16..24] a strides, [24..32] b strides,
 //         [32..40] out strides.
@@ -24,7 +25,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var ia = p[4];
     var ib = p[5];
     var io = p[6];
-    for (var d = 7; d >= 0; d--) {
+    for (var d = 7; d >= 8 - p[1]; d--) {
         let n = u32(p[8 + d]);
         let idx = i32(rem % n);
         rem = rem / n;

@@ -74,6 +74,18 @@ pub struct GpuDecodeReport {
     pub last_submit: Option<Duration>,
 }
 
+/// The render device's adapter, in the main world (inserted by the render
+/// plugin once the device exists).
+#[derive(Resource, Clone, Debug, PartialEq, Eq)]
+pub struct RenderAdapterKind {
+    /// The adapter's name.
+    pub name: String,
+    /// A software rasteriser on the CPU (Mesa's lavapipe, WARP, ...):
+    /// [`crate::DecodeBackend::Auto`] decodes through ONNX Runtime there,
+    /// which is faster on a CPU than compute shaders emulated on it.
+    pub software: bool,
+}
+
 /// The render world's reports, by main-world entity, shared by both worlds
 /// (a resource in each, inserted by the render plugin; its presence in the
 /// main world says that GPU decoding is available).

@@ -6,9 +6,12 @@ use bevy::prelude::*;
 /// and one avatar's choice over it as an [`AvatarDecodeBackend`].
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum DecodeBackend {
-    /// On the render device when the render plugin runs and the package's
-    /// graph and sizes fit it; else (and after the GPU decoder refuses the
-    /// package, which is logged once) through ONNX Runtime.
+    /// On the render device when the render plugin runs on a hardware
+    /// adapter and the package's graph and sizes fit it; else through ONNX
+    /// Runtime: on a software adapter (lavapipe: compute emulated on the CPU
+    /// is slower there than ONNX Runtime, docs/performance.md), and after
+    /// the GPU decoder refuses the package (logged once). Without ONNX
+    /// Runtime, on the render device whatever it is.
     #[default]
     Auto,
     /// On the render device as WGSL compute (`crate::gpu_decode`), writing

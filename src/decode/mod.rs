@@ -27,8 +27,8 @@ pub use backend::{AvatarDecodeBackend, DecodeBackend, ViewRedecodeAngle};
 use crate::asset::AvatarPackage;
 use crate::avatar::{
     Avatar, AvatarCamera, AvatarFrame, AvatarPrimitives, DecodeCounts, ExpressionInput,
-    GpuDecodeReports, GpuDecodeRequest, ResolvedLight, TravatarSystems, configure_sets,
-    main_camera,
+    GpuDecodeReports, GpuDecodeRequest, RenderAdapterKind, ResolvedLight, TravatarSystems,
+    configure_sets, main_camera,
 };
 use crate::coords::MM_TO_M;
 use crate::error::report;
@@ -167,6 +167,7 @@ pub struct DecodeSettings<'w> {
     backend: Option<Res<'w, DecodeBackend>>,
     angle: Option<Res<'w, ViewRedecodeAngle>>,
     reports: Option<Res<'w, GpuDecodeReports>>,
+    adapter: Option<Res<'w, RenderAdapterKind>>,
 }
 
 /// Applies finished decodes and starts new ones (see the module docs).
@@ -211,7 +212,12 @@ pub fn decode_avatars(
         let gpu = match want {
             DecodeBackend::Gpu => reports.is_some(),
             DecodeBackend::Ort => false,
-            DecodeBackend::Auto => reports.is_some() && state.gpu_refused.is_none(),
+            DecodeBackend::Auto => {
+                let software = settings.adapter.as_deref().is_none_or(|a| a.software);
+                reports.is_some()
+                    && state.gpu_refused.is_none()
+                    && !(software && model.decoder.is_ok())
+            }
         };
         if want == DecodeBackend::Gpu && reports.is_none() {
             state.report(

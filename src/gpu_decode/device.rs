@@ -303,6 +303,41 @@ impl GpuDecoder {
         n
     }
 
+    /// Runs every launch of the last prepared inputs alone, waiting for the
+    /// device after each: where a decode's time goes (`bench_decode
+    /// --profile`). Returns (ONNX node, kernel, invocations, milliseconds)
+    /// per launch, in plan order.
+    pub fn profile(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Result<Vec<(String, Kernel, u32, f64)>, GpuDecodeError> {
+        let mut out = Vec::new();
+        for (i, step) in self.plan.steps.iter().enumerate() {
+            let t = std::time::Instant::now();
+            let mut encoder = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = encoder.begin_compute_pass(&Default::default());
+                let groups = step.threads.div_ceil(WORKGROUP).max(1);
+                let x = groups.min(MAX_GROUPS_X);
+                pass.set_pipeline(self.kernels.pipeline(step.kernel));
+                pass.set_bind_group(0, &self.bind_groups[i], &[]);
+                pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+            }
+            queue.submit([encoder.finish()]);
+            device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| GpuDecodeError::Device(format!("profiling: {e}")))?;
+            out.push((
+                step.node.clone(),
+                step.kernel,
+                step.threads,
+                t.elapsed().as_secs_f64() * 1e3,
+            ));
+        }
+        Ok(out)
+    }
+
     /// [`GpuDecoder::prepare`], then every stage that has launches as a
     /// compute pass of `encoder` (which the caller submits).
     pub fn decode(

@@ -704,24 +704,24 @@ impl Lowering {
         b: Option<(&Tensor, i64, &[i64])>,
         out: (&Tensor, i64, &[i64]),
     ) -> Result<(), GpuDecodeError> {
+        let (shape, strides) = coalesce(shape, &[a.2, b.map_or(a.2, |b| b.2), out.2]);
         let rank = shape.len();
         if rank > MAX_RANK {
             return Err(err(node, format!("rank {rank} is over {MAX_RANK}")));
         }
-        // Pad on the left with size-1 axes.
+        // Pad on the left with size-1 axes; the kernel walks `rank` axes.
         let pad = |v: &[i64]| {
             let mut p = vec![0i32; MAX_RANK - rank];
             p.extend(v.iter().map(|&x| x as i32));
             p
         };
-        let shape_i: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
         let mut shape_p = vec![1i32; MAX_RANK - rank];
-        shape_p.extend(shape_i.iter().map(|&x| x as i32));
-        let (b_t, b_off, b_s) = b.unwrap_or((a.0, a.1, a.2));
-        let count = numel(shape);
+        shape_p.extend(shape.iter().map(|&x| x as i32));
+        let (b_t, b_off) = b.map_or((a.0, a.1), |b| (b.0, b.1));
+        let count = numel(&shape);
         let mut params = vec![
             count as i32,
-            MAX_RANK as i32,
+            rank as i32,
             op as i32,
             alpha.to_bits() as i32,
             a.1 as i32,
@@ -730,9 +730,9 @@ impl Lowering {
             0,
         ];
         params.extend(shape_p);
-        params.extend(pad(a.2));
-        params.extend(pad(b_s));
-        params.extend(pad(out.2));
+        for st in &strides {
+            params.extend(pad(st));
+        }
         let deps = out.0.deps;
         self.steps.push(Step {
             kernel: Kernel::Elementwise,
@@ -968,6 +968,40 @@ impl PlanSizes {
     }
 }
 
+/// `shape` with every run of axes that all of `strides` walk as one axis
+/// merged (and size-1 axes dropped), and the strides over it: the same
+/// elements in the same order, fewer index divisions per element.
+fn coalesce(shape: &[usize], strides: &[&[i64]; 3]) -> (Vec<usize>, [Vec<i64>; 3]) {
+    let mut out_shape: Vec<usize> = Vec::new();
+    let mut out: [Vec<i64>; 3] = Default::default();
+    for d in 0..shape.len() {
+        if shape[d] == 1 {
+            continue;
+        }
+        let merge = out_shape.last().is_some_and(|_| {
+            (0..3).all(|k| *out[k].last().expect("same length") == strides[k][d] * shape[d] as i64)
+        });
+        if merge {
+            *out_shape.last_mut().expect("checked") *= shape[d];
+            for k in 0..3 {
+                *out[k].last_mut().expect("checked") = strides[k][d];
+            }
+        } else {
+            out_shape.push(shape[d]);
+            for k in 0..3 {
+                out[k].push(strides[k][d]);
+            }
+        }
+    }
+    if out_shape.is_empty() {
+        out_shape.push(1);
+        for o in &mut out {
+            o.push(0);
+        }
+    }
+    (out_shape, out)
+}
+
 /// The union of the inputs' dependencies.
 fn deps_of<'a>(inputs: impl IntoIterator<Item = Option<&'a Tensor>>) -> Deps {
     inputs
@@ -1171,6 +1205,24 @@ mod tests {
         assert_eq!(slice_axis(10, 2, 8, 3).unwrap(), (2, 2, 3));
         assert_eq!(slice_axis(5, 0, i64::MAX, 1).unwrap(), (0, 5, 1));
         assert!(slice_axis(5, 0, 3, 0).is_err());
+    }
+
+    #[test]
+    fn coalesces_axes_walked_as_one() {
+        // Contiguous [2, 3, 4] everywhere: one axis of 24.
+        let c = contiguous_strides(&[2, 3, 4]);
+        let (s, st) = coalesce(&[2, 3, 4], &[&c, &c, &c]);
+        assert_eq!((s, st[0].clone()), (vec![24], vec![1]));
+        // An operand broadcast along the last axis keeps it apart; size-1
+        // axes go.
+        let b = vec![1, 0, 0];
+        let c = contiguous_strides(&[3, 1, 4]);
+        let o = contiguous_strides(&[3, 1, 4]);
+        let (s, st) = coalesce(&[3, 1, 4], &[&c, &b, &o]);
+        assert_eq!(s, vec![3, 4]);
+        assert_eq!(st[1], vec![1, 0]);
+        let (s, _) = coalesce(&[1, 1], &[&[0, 0], &[0, 0], &[0, 0]]);
+        assert_eq!(s, vec![1]);
     }
 
     #[test]

@@ -36,7 +36,7 @@ pub mod stats;
 pub mod upload;
 pub mod view;
 
-use crate::avatar::GpuDecodeReports;
+use crate::avatar::{GpuDecodeReports, RenderAdapterKind};
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
 use bevy::core_pipeline::schedule::camera_driver;
 use bevy::core_pipeline::{Core3d, Core3dSystems};
@@ -76,6 +76,22 @@ impl Default for MarchLimits {
 pub struct TravatarRenderPlugin;
 
 impl Plugin for TravatarRenderPlugin {
+    fn finish(&self, app: &mut App) {
+        let Some(render_app) = app.get_sub_app(RenderApp) else {
+            return;
+        };
+        if let Some(info) = render_app
+            .world()
+            .get_resource::<bevy::render::renderer::RenderAdapterInfo>()
+        {
+            let kind = RenderAdapterKind {
+                name: info.name.clone(),
+                software: info.device_type == wgpu::DeviceType::Cpu,
+            };
+            app.insert_resource(kind);
+        }
+    }
+
     fn build(&self, app: &mut App) {
         shaders::embed_shaders(app);
         if app.get_sub_app(RenderApp).is_none() {

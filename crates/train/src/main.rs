@@ -194,6 +194,23 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Writes the package of an untrained model (the preset's sizes, random
+    /// weights, a procedural head, the rig's lights): the paper-size model
+    /// for benchmarks of decoding and playback, without training.
+    Untrained {
+        /// Model size: tiny, small or paper.
+        #[arg(long, default_value = "paper")]
+        preset: String,
+        /// The light stage whose lights the package takes.
+        #[arg(long, default_value = "assets/rigs/lightstage-356.json")]
+        rig: PathBuf,
+        /// Seed of the random initialisation.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The package to write (`.travatar`).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Evaluates a run or an exported package: prints JSON with whole-image and
     /// foreground mae, psnr, ssim per split (novel_view on held-out cameras,
     /// train_view, relight under the test frames' environment maps).
@@ -381,6 +398,25 @@ fn run() -> anyhow::Result<i32> {
                 out: out.clone(),
             })?;
             eprintln!("sheet {w}x{h} -> {}", out.display());
+            Ok(0)
+        }
+        Command::Untrained {
+            preset,
+            rig,
+            seed,
+            out,
+        } => {
+            let config = travatar_core::config::AvatarConfig::preset(&preset)?;
+            let rig = travatar_core::rig::Rig::load(&rig)?;
+            let t0 = std::time::Instant::now();
+            let p = travatar_train::export::untrained::export_untrained(&config, &rig, seed, &out)?;
+            eprintln!(
+                "wrote {} ({} primitives, {} lights, untrained) in {:.1} s",
+                out.display(),
+                p.manifest.config.n_prim,
+                p.manifest.config.n_lights,
+                t0.elapsed().as_secs_f64()
+            );
             Ok(0)
         }
         Command::Export {

@@ -5,7 +5,8 @@
 //!   (the encoder is not exported);
 //! - [`mlp`]: an MLP of burn `Linear` layers as ONNX (`expression.onnx`);
 //! - [`layers`]: burn layers as ONNX nodes;
-//! - [`export_package`]: everything into one package, written atomically.
+//! - [`export_package`]: everything into one package, written atomically;
+//! - [`untrained`]: the package of an untrained model, for benchmarks.
 //!
 //! ```ignore
 //! let spec = ExportSpec {
@@ -25,6 +26,7 @@ pub mod decoders;
 pub mod layers;
 pub mod mlp;
 pub mod run;
+pub mod untrained;
 
 pub use decoders::{check_model, decoders_model, decoders_onnx};
 pub use mlp::{Mlp, expression_onnx};
