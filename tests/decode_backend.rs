@@ -170,6 +170,63 @@ fn on_the_gpu_a_pose_decodes_nothing_and_a_light_only_its_branch() {
     assert!(s.app.world().get::<AvatarPrimitives>(s.avatar).is_none());
 }
 
+/// Inputs that change every frame (a live drive) still get decoded
+/// through ONNX Runtime: each decode runs to its end while newer inputs
+/// wait (a new decode must not drop the running one). A main world without
+/// rendering, so frames are far shorter than a decode of the demo avatar.
+#[test]
+fn a_drive_that_changes_every_frame_keeps_decoding_through_onnx_runtime() {
+    if !have_runtime("a_drive_that_changes_every_frame") {
+        return;
+    }
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin {
+            file_path: Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("assets/demo")
+                .to_string_lossy()
+                .into_owned(),
+            ..default()
+        },
+        travatar::AvatarAssetPlugin::default(),
+        travatar::AvatarDrivePlugin,
+        travatar::AvatarLightingPlugin,
+        travatar::AvatarDecodePlugin,
+    ))
+    .init_asset::<Image>()
+    .insert_resource(DecodeBackend::Ort);
+    let handle: Handle<AvatarPackage> = app
+        .world()
+        .resource::<AssetServer>()
+        .load("avatar.travatar");
+    let e = app.world_mut().spawn(Avatar::new(handle.clone())).id();
+    let t0 = std::time::Instant::now();
+    let mut k = 0.0f32;
+    loop {
+        app.update();
+        let z_dim = app
+            .world()
+            .resource::<Assets<AvatarPackage>>()
+            .get(&handle)
+            .map(|p| p.manifest.config.z_dim);
+        if let Some(z_dim) = z_dim {
+            k += 1.0;
+            app.world_mut().get_mut::<Avatar>(e).unwrap().drive =
+                travatar::AvatarDrive::ExpressionCode(vec![1e-3 * k; z_dim]);
+        }
+        let decodes = app.world().get::<DecodeState>(e).unwrap().decodes;
+        if decodes >= 3 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < TIMEOUT,
+            "{decodes} decodes in {k} frames of new inputs"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 /// The fixture with one LeakyRelu made an Elu (ONNX Runtime runs it, the
 /// GPU decoder does not).
 fn refused_package(dir: &Path) {

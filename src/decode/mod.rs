@@ -197,7 +197,11 @@ pub fn decode_avatars(
         .map(|(_, _, t, _)| t.translation());
     let angle = settings.angle.as_deref().copied().unwrap_or_default();
     for (entity, avatar, transform, code, light, own, mut state) in &mut avatars {
-        finish_ort_decode(&mut commands, entity, &mut state);
+        // One ONNX Runtime decode in flight per avatar: the next starts
+        // when it has finished (a new task would drop the running one).
+        if finish_ort_decode(&mut commands, entity, &mut state) {
+            continue;
+        }
         let Some(model) = models.get(&avatar.package) else {
             if let Some(LoadState::Failed(e)) = server.get_load_state(&avatar.package) {
                 state.report(entity, format!("its package failed to load: {e}"));
@@ -312,17 +316,18 @@ pub fn decode_avatars(
     }
 }
 
-/// Applies a finished ONNX Runtime decode of the avatar.
-fn finish_ort_decode(commands: &mut Commands, entity: Entity, state: &mut DecodeState) {
+/// Applies a finished ONNX Runtime decode of the avatar; true while one
+/// is still running.
+fn finish_ort_decode(commands: &mut Commands, entity: Entity, state: &mut DecodeState) -> bool {
     let Some(task) = &mut state.task else {
-        return;
+        return false;
     };
     let Some(result) = check_ready(task) else {
-        return;
+        return true;
     };
     state.task = None;
     if state.backend != Some(DecodeBackend::Ort) {
-        return;
+        return false;
     }
     match result {
         Ok((frame, took)) => {
@@ -336,6 +341,7 @@ fn finish_ort_decode(commands: &mut Commands, entity: Entity, state: &mut Decode
         }
         Err(e) => state.report(entity, format!("decode failed: {}", report(&e))),
     }
+    false
 }
 
 /// Reads the render world's report of a GPU-decoded avatar into its
