@@ -240,7 +240,7 @@ fn run(
         if let Some(e) = state.and_then(DecodeState::error) {
             return Err(format!("{}: {e}", package.display()));
         }
-        if state.is_some_and(|s| s.decodes > 0) {
+        if state.is_some_and(|s| s.decodes() > 0) {
             break;
         }
         if t0.elapsed() > Duration::from_secs(600) {
@@ -282,7 +282,7 @@ fn run(
             .query::<&DecodeState>()
             .single(world)
             .map_err(|e| e.to_string())?;
-        let (decodes, ort) = (state.decodes, state.last_duration);
+        let (decodes, ort) = (state.decodes(), state.last_duration);
         if k + 1 == o.warmup {
             decodes_before = decodes;
         }

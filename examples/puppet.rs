@@ -350,7 +350,7 @@ fn screenshot_when_decoded(
     avatars: Query<&travatar::DecodeState>,
 ) {
     use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
-    if to.asked || !avatars.iter().any(|s| s.decodes > 0) {
+    if to.asked || !avatars.iter().any(|s| s.decodes() > 0) {
         return;
     }
     to.shown_for += 1;

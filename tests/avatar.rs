@@ -17,7 +17,6 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use travatar::core::package::{MANIFEST_FILE, Package};
-use travatar::core::raymarch::look_at;
 use travatar::{
     Avatar, AvatarAssetPlugin, AvatarPackage, AvatarPrimitives, DecodeBackend, DecodeState,
 };
@@ -169,18 +168,8 @@ fn fixture_picture(backend: DecodeBackend) -> Vec<f32> {
     let mut app = app_with_assets(Some(&dir));
     app.insert_resource(backend);
     let (w, h) = (96, 80);
-    let cam = look_at(
-        "front",
-        w,
-        h,
-        1.6 * h as f64,
-        bevy::math::DVec3::new(0.0, 0.0, 1000.0),
-        bevy::math::DVec3::ZERO,
-        bevy::math::DVec3::Y,
-    );
-    let image = target(&mut app, w, h);
     let bg = [0.1, 0.2, 0.3];
-    let sink = spawn_camera(&mut app, &cam, image, bg, 0);
+    let sink = spawn_front_camera(&mut app, w, h, bg);
     let (good, broken) = {
         let server = app.world().resource::<AssetServer>();
         (

@@ -13,7 +13,6 @@ use common::*;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use travatar::avatar::RenderAdapterKind;
-use travatar::core::raymarch::look_at;
 use travatar::{
     Avatar, AvatarLighting, AvatarPackage, AvatarPrimitives, DecodeBackend, DecodeState,
     LightSource,
@@ -43,18 +42,7 @@ fn scene(
 ) -> (Scene, Vec<f32>) {
     let mut app = app_with_assets(Some(assets));
     app.insert_resource(backend);
-    let (w, h) = (64, 56);
-    let cam = look_at(
-        "front",
-        w,
-        h,
-        1.6 * h as f64,
-        bevy::math::DVec3::new(0.0, 0.0, 1000.0),
-        bevy::math::DVec3::ZERO,
-        bevy::math::DVec3::Y,
-    );
-    let image = target(&mut app, w, h);
-    let sink = spawn_camera(&mut app, &cam, image, [0.0; 3], 0);
+    let sink = spawn_front_camera(&mut app, 64, 56, [0.0; 3]);
     let handle: Handle<AvatarPackage> = app
         .world()
         .resource::<AssetServer>()
@@ -215,7 +203,7 @@ fn a_drive_that_changes_every_frame_keeps_decoding_through_onnx_runtime() {
             app.world_mut().get_mut::<Avatar>(e).unwrap().drive =
                 travatar::AvatarDrive::ExpressionCode(vec![1e-3 * k; z_dim]);
         }
-        let decodes = app.world().get::<DecodeState>(e).unwrap().decodes;
+        let decodes = app.world().get::<DecodeState>(e).unwrap().decodes();
         if decodes >= 3 {
             break;
         }

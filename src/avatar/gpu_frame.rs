@@ -57,6 +57,26 @@ impl DecodeCounts {
     pub fn total(&self) -> u64 {
         self.code + self.view + self.light
     }
+
+    /// The decodes counted since `earlier`, an earlier reading of the same
+    /// counter (all of `self` when the counter restarted below it).
+    pub fn since(&self, earlier: &DecodeCounts) -> DecodeCounts {
+        if self.code < earlier.code || self.view < earlier.view || self.light < earlier.light {
+            return *self;
+        }
+        DecodeCounts {
+            code: self.code - earlier.code,
+            view: self.view - earlier.view,
+            light: self.light - earlier.light,
+        }
+    }
+
+    /// Adds `other`'s decodes.
+    pub fn add(&mut self, other: &DecodeCounts) {
+        self.code += other.code;
+        self.view += other.view;
+        self.light += other.light;
+    }
 }
 
 /// What the render world did for one GPU-decoded avatar.
@@ -96,5 +116,21 @@ impl GpuDecodeReports {
     /// The report of `entity`, if any.
     pub fn get(&self, entity: Entity) -> Option<GpuDecodeReport> {
         self.0.lock().ok()?.get(&entity).cloned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_since_an_earlier_reading_or_a_restart() {
+        let c = |code, view, light| DecodeCounts { code, view, light };
+        assert_eq!(c(3, 2, 5).since(&c(1, 2, 4)), c(2, 0, 1));
+        // A counter that restarted (a new decoder) counts from zero.
+        assert_eq!(c(1, 0, 0).since(&c(3, 2, 5)), c(1, 0, 0));
+        let mut t = c(1, 1, 1);
+        t.add(&c(2, 0, 1));
+        assert_eq!((t, t.total()), (c(3, 1, 2), 6));
     }
 }

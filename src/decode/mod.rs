@@ -78,8 +78,6 @@ pub struct DecodeState {
     /// composition; GPU: recording and submitting it, the GPU runs it
     /// asynchronously).
     pub last_duration: Option<Duration>,
-    /// Decodes finished and applied.
-    pub decodes: u64,
     /// Decodes by what changed (an ONNX Runtime decode always runs
     /// everything, so it counts as a code change).
     pub counts: DecodeCounts,
@@ -88,14 +86,20 @@ pub struct DecodeState {
     pub backend: Option<DecodeBackend>,
     /// The GPU requests made (each names its generation).
     generation: u64,
-    /// The GPU report last read.
+    /// The GPU report last read: the generation it handled, its counts.
     handled: u64,
+    gpu_seen: DecodeCounts,
     /// Why the GPU decoder refused the avatar's package (`Auto` then
     /// decodes it through ONNX Runtime).
     gpu_refused: Option<String>,
 }
 
 impl DecodeState {
+    /// Decodes finished and applied (all of [`DecodeState::counts`]).
+    pub fn decodes(&self) -> u64 {
+        self.counts.total()
+    }
+
     /// True while a decode runs.
     pub fn in_flight(&self) -> bool {
         self.task.is_some()
@@ -332,7 +336,6 @@ fn finish_ort_decode(commands: &mut Commands, entity: Entity, state: &mut Decode
     match result {
         Ok((frame, took)) => {
             state.last_duration = Some(took);
-            state.decodes += 1;
             state.counts.code += 1;
             state.reported = None;
             commands
@@ -360,9 +363,11 @@ fn read_gpu_report(
         return true;
     }
     state.handled = r.handled;
-    let new = r.counts.total() - state.counts.total().min(r.counts.total());
-    state.decodes += new;
-    state.counts = r.counts;
+    // The render world's counter is its decoder's; this avatar's counts
+    // also hold its ONNX Runtime decodes.
+    let new = r.counts.since(&state.gpu_seen);
+    state.gpu_seen = r.counts;
+    state.counts.add(&new);
     state.last_duration = r.last_submit.or(state.last_duration);
     match r.error {
         None => {

@@ -221,11 +221,6 @@ impl GpuDecoder {
         &self.buffers[self.plan.transforms]
     }
 
-    /// Forgets the last inputs: the next decode runs every launch.
-    pub fn invalidate(&mut self) {
-        self.last = None;
-    }
-
     /// Writes the inputs of `input` that differ from the last decode's to
     /// their buffers and returns which changed (all of them at the first
     /// decode); [`GpuDecoder::encode_stage`] then records what they reach.
@@ -291,16 +286,22 @@ impl GpuDecoder {
     /// `pass`; returns how many.
     pub fn encode_stage(&self, pass: &mut wgpu::ComputePass, stage: Stage, changed: Deps) -> usize {
         let mut n = 0;
-        for (i, step) in self.stage_steps(stage, changed) {
-            let groups = step.threads.div_ceil(WORKGROUP).max(1);
-            let x = groups.min(MAX_GROUPS_X);
-            let y = groups.div_ceil(x);
-            pass.set_pipeline(self.kernels.pipeline(step.kernel));
-            pass.set_bind_group(0, &self.bind_groups[i], &[]);
-            pass.dispatch_workgroups(x, y, 1);
+        for (i, _) in self.stage_steps(stage, changed) {
+            self.dispatch(pass, i);
             n += 1;
         }
         n
+    }
+
+    /// Records launch `i` of the plan: its workgroups as rows of at most
+    /// [`MAX_GROUPS_X`] (the kernels' `flat_index`).
+    fn dispatch(&self, pass: &mut wgpu::ComputePass, i: usize) {
+        let step = &self.plan.steps[i];
+        let groups = step.threads.div_ceil(WORKGROUP).max(1);
+        let x = groups.min(MAX_GROUPS_X);
+        pass.set_pipeline(self.kernels.pipeline(step.kernel));
+        pass.set_bind_group(0, &self.bind_groups[i], &[]);
+        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
     }
 
     /// Runs every launch of the last prepared inputs alone, waiting for the
@@ -316,14 +317,7 @@ impl GpuDecoder {
         for (i, step) in self.plan.steps.iter().enumerate() {
             let t = std::time::Instant::now();
             let mut encoder = device.create_command_encoder(&Default::default());
-            {
-                let mut pass = encoder.begin_compute_pass(&Default::default());
-                let groups = step.threads.div_ceil(WORKGROUP).max(1);
-                let x = groups.min(MAX_GROUPS_X);
-                pass.set_pipeline(self.kernels.pipeline(step.kernel));
-                pass.set_bind_group(0, &self.bind_groups[i], &[]);
-                pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
-            }
+            self.dispatch(&mut encoder.begin_compute_pass(&Default::default()), i);
             queue.submit([encoder.finish()]);
             device
                 .poll(wgpu::PollType::wait_indefinitely())

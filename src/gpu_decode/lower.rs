@@ -18,7 +18,7 @@ use travatar_core::package::interface::{
 };
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::primitives::compose::base_scale;
-use travatar_onnx::proto::{AttributeProto, GraphProto, NodeProto, TensorProto};
+use travatar_onnx::proto::{AttributeProto, DATA_TYPE_FLOAT, GraphProto, NodeProto, TensorProto};
 
 /// The most elements one value may have (2^28, 1 GiB of f32): a bound on
 /// what a graph's attributes can make the plan allocate.
@@ -76,8 +76,10 @@ impl Tensor {
     }
 }
 
+/// Elements of `shape`, saturating (a shape from a graph's attributes may
+/// be absurd; [`MAX_ELEMENTS`] is checked on it).
 fn numel(shape: &[usize]) -> usize {
-    shape.iter().product()
+    shape.iter().fold(1usize, |n, &d| n.saturating_mul(d))
 }
 
 fn contiguous_strides(shape: &[usize]) -> Vec<i64> {
@@ -109,10 +111,11 @@ pub fn lower(
     let graph = model
         .graph
         .ok_or_else(|| GpuDecodeError::Graph("decoders.onnx has no graph".into()))?;
-    let first = Lowering::new(sizes, colour_gain, HashSet::new());
+    let mut first = Lowering::new(sizes, colour_gain, HashSet::new());
     if sizes.light_batch == 1 {
         return first.run(&graph, layout).map(|(plan, _)| plan);
     }
+    first.shapes_only = true;
     // With three light items, the RGB slab's chain from its last
     // transposed convolution is computed per channel: item c only needs
     // colour c (a third of the work and memory of that chain; the paper
@@ -135,10 +138,10 @@ fn per_channel_region(
 ) -> HashSet<String> {
     let side = s.prim_grid() * s.m;
     let full = [3, 3 * s.m, side, side];
-    let Ok(slab) = slab_chain(g, &producers_of(g), OUTPUT_RGB, 3, s).map(|c| c.slab) else {
+    let producers = producers_of(g);
+    let Ok(slab) = slab_chain(g, &producers, OUTPUT_RGB, 3, s).map(|c| c.slab) else {
         return HashSet::new();
     };
-    let producers = producers_of(g);
     let consumers = |v: &str| -> Vec<&NodeProto> {
         g.node
             .iter()
@@ -193,6 +196,8 @@ struct Lowering {
     per_channel: HashSet<String>,
     /// Every computed value's shape (for [`per_channel_region`]).
     shapes: HashMap<String, Vec<usize>>,
+    /// Only the shapes matter: weights are not read.
+    shapes_only: bool,
 }
 
 /// The slab chain of one voxel output, as matched.
@@ -225,6 +230,7 @@ impl Lowering {
             values: HashMap::new(),
             per_channel,
             shapes: HashMap::new(),
+            shapes_only: false,
         }
     }
 
@@ -244,6 +250,16 @@ impl Lowering {
             .map(|&d| usize::try_from(d))
             .collect::<Result<_, _>>()
             .map_err(|_| err(node, format!("tensor {name} has a negative dimension")))?;
+        if self.shapes_only && t.data_type == Some(DATA_TYPE_FLOAT) {
+            // The shapes pass reads no weights (the real pass checks them).
+            let buffer = self.buffer(name, numel(&shape), None);
+            return Ok(Val::Tensor(Tensor {
+                shape,
+                buffer,
+                deps: Deps::NONE,
+                diag: None,
+            }));
+        }
         if let Some(v) = t.f32_values() {
             if v.len() != numel(&shape) {
                 return Err(err(
@@ -603,8 +619,11 @@ impl Lowering {
                     let (start, count, step) =
                         slice_axis(a.shape[ax] as i64, starts[i], ends[i], steps[i])
                             .map_err(|m| err(&node, m))?;
+                    // start < size and |stride| <= the element count, so
+                    // only the step can overflow; elementwise() checks
+                    // that every stride fits the kernel's i32.
                     offset += start * strides[ax];
-                    sa[ax] = strides[ax] * step;
+                    sa[ax] = strides[ax].saturating_mul(step);
                     shape[ax] = count as usize;
                 }
                 self.copy_view(n, &node, &a, (offset, &sa), shape)?;
@@ -718,6 +737,18 @@ impl Lowering {
         let mut shape_p = vec![1i32; MAX_RANK - rank];
         shape_p.extend(shape.iter().map(|&x| x as i32));
         let (b_t, b_off) = b.map_or((a.0, a.1), |b| (b.0, b.1));
+        let offsets = [a.1, b_off, out.1];
+        if strides
+            .iter()
+            .flatten()
+            .chain(&offsets)
+            .any(|v| i32::try_from(*v).is_err())
+        {
+            return Err(err(
+                node,
+                "has a stride or offset beyond the kernel's 32-bit range".into(),
+            ));
+        }
         let count = numel(&shape);
         let mut params = vec![
             count as i32,
@@ -874,7 +905,11 @@ impl Lowering {
             ));
         }
         let size = |i: usize, k: usize, d: usize| -> Result<usize, GpuDecodeError> {
-            let o = (i as i64 - 1) * strides[d] - pads[d] - pads[d + 2] + k as i64 + out_pad[d];
+            let o = (i as i64 - 1)
+                .checked_mul(strides[d])
+                .and_then(|o| o.checked_sub(pads[d].checked_add(pads[d + 2])?))
+                .and_then(|o| o.checked_add(k as i64)?.checked_add(out_pad[d]))
+                .ok_or_else(|| err(node, format!("overflows computing the size of axis {d}")))?;
             usize::try_from(o)
                 .ok()
                 .filter(|&o| o > 0)
@@ -1035,10 +1070,12 @@ fn slice_axis(n: i64, start: i64, end: i64, step: i64) -> Result<(i64, i64, i64)
     } else {
         (s.clamp(-1, n - 1), e.clamp(-1, n - 1))
     };
-    let count = if step > 0 {
-        ((e - s + step - 1) / step).max(0)
+    // Elements from s towards e, every |step|-th (no overflow for any step).
+    let span = if step > 0 { e - s } else { s - e };
+    let count = if span <= 0 {
+        0
     } else {
-        ((s - e + (-step) - 1) / (-step)).max(0)
+        ((span as u64 - 1) / step.unsigned_abs() + 1) as i64
     };
     Ok((s.max(0), count, step))
 }
@@ -1059,7 +1096,7 @@ fn reshape(shape: &[usize], spec: &[i64]) -> Result<Vec<usize>, String> {
             _ => return Err(format!("has shape {spec:?}")),
         }
     }
-    let known: usize = out.iter().product();
+    let known = numel(&out);
     if let Some(i) = infer {
         if known == 0 || !total.is_multiple_of(known) {
             return Err(format!("cannot infer -1 in {spec:?} for {total} values"));
@@ -1205,6 +1242,12 @@ mod tests {
         assert_eq!(slice_axis(10, 2, 8, 3).unwrap(), (2, 2, 3));
         assert_eq!(slice_axis(5, 0, i64::MAX, 1).unwrap(), (0, 5, 1));
         assert!(slice_axis(5, 0, 3, 0).is_err());
+        // Steps at the ends of i64 take one element, without overflow.
+        assert_eq!(slice_axis(5, 0, 5, i64::MAX).unwrap(), (0, 1, i64::MAX));
+        assert_eq!(
+            slice_axis(5, 4, i64::MIN, i64::MIN).unwrap(),
+            (4, 1, i64::MIN)
+        );
     }
 
     #[test]
@@ -1229,6 +1272,7 @@ mod tests {
     fn reshapes_and_broadcasts_like_onnx() {
         assert_eq!(reshape(&[1, 12], &[0, 3, -1]).unwrap(), vec![1, 3, 4]);
         assert!(reshape(&[1, 12], &[0, 5, -1]).is_err());
+        assert!(reshape(&[1, 12], &[i64::MAX, i64::MAX, 1]).is_err());
         assert_eq!(broadcast(&[3, 1, 4], &[2, 1]).unwrap(), vec![3, 2, 4]);
         assert!(broadcast(&[3, 4], &[2, 4]).is_err());
         assert_eq!(broadcast_strides(&[2, 1], &[3, 2, 4]), vec![0, 1, 0]);

@@ -163,11 +163,6 @@ impl Step {
     pub fn runs_for(&self, changed: Deps) -> bool {
         self.deps.intersects(changed) || (self.deps == Deps::NONE && changed == Deps::ALL)
     }
-
-    /// The buffer the step writes.
-    pub fn output(&self) -> usize {
-        *self.buffers.last().expect("a step writes a buffer")
-    }
 }
 
 /// The sizes a plan is made for (from the package's manifest).

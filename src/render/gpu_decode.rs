@@ -20,7 +20,7 @@ use crate::avatar::{GpuDecodeReports, GpuDecodeRequest};
 use crate::gpu_decode::{DecodeKernels, Deps, GpuDecoder, GpuPackage, Stage, lower};
 use crate::runtime::{DecodeInput, LightInput};
 use bevy::math::Vec3;
-use bevy::platform::collections::HashMap;
+use bevy::platform::collections::{HashMap, HashSet};
 use bevy::prelude::*;
 use bevy::render::diagnostic::{DiagnosticsRecorder, RecordDiagnostics};
 use bevy::render::render_resource::{Buffer, ComputePassDescriptor, PipelineCache};
@@ -75,13 +75,12 @@ pub fn decode_on_gpu(
     cache: Res<PipelineCache>,
 ) {
     let GpuDecoders { kernels, avatars } = &mut *decoders;
-    let live: Vec<Entity> = extracted.0.iter().map(|(e, _)| *e).collect();
+    let live: HashSet<Entity> = extracted.0.iter().map(|(e, _)| *e).collect();
     avatars.retain(|e, _| live.contains(e));
     let Ok(mut reports) = reports.0.lock() else {
         return;
     };
     reports.retain(|e, _| live.contains(e));
-    let kernels = kernels.get_or_insert_with(|| Arc::new(DecodeKernels::new(device.wgpu_device())));
     for (entity, request) in &extracted.0 {
         let report = reports.entry(*entity).or_default();
         let batch = request.input.light.batch();
@@ -89,6 +88,9 @@ pub fn decode_on_gpu(
             .get(entity)
             .filter(|a| Arc::ptr_eq(&a.package, &request.package) && a.light_batch >= batch);
         if current.is_none() {
+            // The kernels compile when the first decoder is made.
+            let kernels =
+                kernels.get_or_insert_with(|| Arc::new(DecodeKernels::new(device.wgpu_device())));
             let made = make_decoder(&device, kernels, &request.package, batch, &adapter.name);
             if let Err(e) = &made {
                 report.error = Some(e.clone());
@@ -141,6 +143,9 @@ pub fn submit_gpu_decodes(
     queue: Res<RenderQueue>,
     recorder: Option<Res<DiagnosticsRecorder>>,
 ) {
+    if decoders.avatars.values().all(|a| a.pending.is_none()) {
+        return;
+    }
     let t0 = Instant::now();
     let mut encoder = device
         .wgpu_device()
@@ -164,9 +169,6 @@ pub fn submit_gpu_decodes(
             span.end(&mut pass);
         }
         decoded.push(*entity);
-    }
-    if decoded.is_empty() {
-        return;
     }
     queue.submit([encoder.finish()]);
     let took = t0.elapsed();

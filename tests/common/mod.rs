@@ -70,6 +70,22 @@ pub fn spawn_camera(
     sink
 }
 
+/// A `width x height` camera 1 m in front of the model's origin, looking
+/// at it (focal length 1.6 x height), into a new target cleared to `bg`.
+pub fn spawn_front_camera(app: &mut App, width: u32, height: u32, bg: [f32; 3]) -> CaptureSink {
+    let cam = travatar::core::raymarch::look_at(
+        "front",
+        width,
+        height,
+        1.6 * height as f64,
+        bevy::math::DVec3::new(0.0, 0.0, 1000.0),
+        bevy::math::DVec3::ZERO,
+        bevy::math::DVec3::Y,
+    );
+    let image = target(app, width, height);
+    spawn_camera(app, &cam, image, bg, 0)
+}
+
 /// Updates until every sink has a frame for which `ready` holds; panics
 /// after `timeout` (a guard against hangs, not a frame count).
 pub fn frames_when(
