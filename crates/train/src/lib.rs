@@ -20,6 +20,7 @@
 
 pub mod checkpoint;
 pub mod data;
+pub mod device;
 pub mod eval;
 pub mod export;
 pub mod expression;

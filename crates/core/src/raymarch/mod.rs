@@ -317,7 +317,9 @@ pub fn validate(pose: &HeadPose, volume: &Volume, opts: &MarchOptions) -> Result
     Ok(())
 }
 
-fn model_rays(rays: &[Ray], pose: &HeadPose, opts: &MarchOptions) -> Result<Vec<ModelRay>> {
+/// World rays (millimetres) in model space through `pose`, each checked to be
+/// finite with a non-zero direction (an error names the first that is not).
+pub fn model_rays(rays: &[Ray], pose: &HeadPose, opts: &MarchOptions) -> Result<Vec<ModelRay>> {
     rays.iter()
         .enumerate()
         .map(|(i, r)| {

@@ -37,6 +37,7 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::prelude::*;
@@ -68,7 +69,7 @@ pub struct MarchOutput {
 }
 
 /// The backend extension of the op (see the module docs for the layouts).
-#[backend_extension(Flex, Autodiff)]
+#[backend_extension(Flex, Cube: cfg(any(feature = "wgpu", feature = "cuda")), Autodiff)]
 pub trait MarchBackend: Backend {
     /// Marches `scene`'s rays through the primitives: `[R, 4]` (RGB, alpha).
     fn march_rays(
@@ -82,77 +83,160 @@ pub trait MarchBackend: Backend {
         let host = HostVolume::read::<Self>(position, rotation, scale, voxels, scene.m);
         Self::float_from_data(host.render(&scene), &device)
     }
+
+    /// The GPU march with `cap` candidate boxes a window (not differentiable),
+    /// `[R, 7]`: RGB, alpha, then the ray's candidates gathered, its windows
+    /// past the first and 1 where more than `cap` boxes held one point (see
+    /// `gpu_march`). The CPU march has no candidate cap: on Flex this panics.
+    fn march_rays_stats(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: Arc<MarchScene>,
+        cap: usize,
+    ) -> FloatTensor<Self> {
+        let _ = (position, rotation, scale, voxels, scene, cap);
+        panic!("march_rays_stats: only the GPU march (a wgpu or cuda device) has candidate windows")
+    }
 }
 
 impl MarchBackend for Flex {}
 
-/// `dL/d out` through [`raymarch::backward_rays`].
+/// A backend's march that keeps what its backward pass needs, and that
+/// backward pass: the host's core marcher on Flex, the CubeCL kernels on the
+/// cubecl backend.
+pub trait MarchKernels: Backend {
+    /// What the forward keeps for the backward.
+    type State: Clone + Send + Sync + std::fmt::Debug + 'static;
+
+    /// The forward march (`[R, 4]`) and its state.
+    fn march_keep(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> (FloatTensor<Self>, Self::State);
+
+    /// Gradients of position, rotation, scale and voxels given `dL/d out`.
+    fn march_grad(
+        state: &Self::State,
+        grad: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> [FloatTensor<Self>; 4];
+}
+
+impl MarchKernels for Flex {
+    type State = Arc<HostVolume>;
+
+    fn march_keep(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> (FloatTensor<Self>, Self::State) {
+        let device = position.device();
+        let host = HostVolume::read::<Self>(position, rotation, scale, voxels, scene.m);
+        let out = Self::float_from_data(host.render(scene), &device);
+        (out, Arc::new(host))
+    }
+
+    fn march_grad(
+        host: &Self::State,
+        grad: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> [FloatTensor<Self>; 4] {
+        host.backward::<Self>(grad, scene)
+    }
+}
+
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+impl MarchBackend for burn_cubecl::CubeBackend {
+    fn march_rays(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: Arc<MarchScene>,
+    ) -> FloatTensor<Self> {
+        use super::gpu_march::launch;
+        launch::forward(
+            position,
+            rotation,
+            scale,
+            voxels,
+            &scene,
+            launch::CANDIDATES,
+        )
+        .out
+    }
+
+    fn march_rays_stats(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: Arc<MarchScene>,
+        cap: usize,
+    ) -> FloatTensor<Self> {
+        let f = super::gpu_march::launch::forward(position, rotation, scale, voxels, &scene, cap);
+        Self::float_cat(vec![f.out, f.stats], 1)
+    }
+}
+
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+impl MarchKernels for burn_cubecl::CubeBackend {
+    type State = super::gpu_march::launch::GpuMarchState;
+
+    fn march_keep(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> (FloatTensor<Self>, Self::State) {
+        use super::gpu_march::launch;
+        let f = launch::forward(position, rotation, scale, voxels, scene, launch::CANDIDATES);
+        (f.out, f.state)
+    }
+
+    fn march_grad(
+        state: &Self::State,
+        grad: FloatTensor<Self>,
+        scene: &MarchScene,
+    ) -> [FloatTensor<Self>; 4] {
+        super::gpu_march::launch::backward(state, grad, scene)
+    }
+}
+
+/// `dL/d out` through the backend's [`MarchKernels::march_grad`].
 #[derive(Debug)]
 struct MarchBackward;
 
-/// What the backward pass keeps of the forward: the host copy of the
-/// volume, the scene and the input shapes.
-#[derive(Debug)]
-struct MarchState {
-    host: HostVolume,
-    scene: Arc<MarchScene>,
-}
-
-impl<B: Backend> Backward<B, 4> for MarchBackward {
-    type State = Arc<MarchState>;
+impl<B: MarchKernels> Backward<B, 4> for MarchBackward {
+    type State = (B::State, Arc<MarchScene>);
 
     fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let [n_pos, n_rot, n_scale, n_vox] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
-        let device = grad.device();
-        let g = read_f32::<B>(grad);
-        let state = &ops.state;
-        let r = state.scene.rays.len();
-        assert_eq!(g.len(), 4 * r, "march backward: gradient is not [R, 4]");
-        let mut g_rgb = Vec::with_capacity(3 * r);
-        let mut g_a = Vec::with_capacity(r);
-        for q in g.chunks_exact(4) {
-            g_rgb.extend_from_slice(&q[..3]);
-            g_a.push(q[3]);
-        }
-        let host = &state.host;
-        let volume = Volume {
-            primitives: &host.prims,
-            voxels: &host.voxels,
-            m: state.scene.m,
-        };
-        let gr = raymarch::backward_rays(
-            &state.scene.rays,
-            &state.scene.pose,
-            &volume,
-            &state.scene.opts,
-            &g_rgb,
-            &g_a,
-        )
-        .unwrap_or_else(|e| panic!("march op backward: {e}"));
-        let n = host.prims.len();
-        let upload = |v: Vec<f32>, shape: &[usize]| {
-            B::float_from_data(TensorData::new(v, shape.to_vec()), &device)
-        };
-        if let Some(node) = n_pos {
-            let v = gr.position.iter().flat_map(|p| p.to_array()).collect();
-            grads.register::<B>(node.id, upload(v, &[n, 3]));
-        }
-        if let Some(node) = n_rot {
-            let v = gr.rotation.iter().flat_map(|m| mat_rows(*m)).collect();
-            grads.register::<B>(node.id, upload(v, &[n, 3, 3]));
-        }
-        if let Some(node) = n_scale {
-            let v = gr.scale.iter().flat_map(|p| p.to_array()).collect();
-            grads.register::<B>(node.id, upload(v, &[n, 3]));
-        }
-        if let Some(node) = n_vox {
-            grads.register::<B>(node.id, upload(gr.voxels, &host.voxel_shape));
+        let (state, scene) = &ops.state;
+        let r = scene.rays.len();
+        assert_eq!(
+            grad.shape().to_vec(),
+            vec![r, 4],
+            "march backward: gradient is not [R, 4]"
+        );
+        let gs = B::march_grad(state, grad, scene);
+        for (node, g) in ops.parents.into_iter().zip(gs) {
+            if let Some(node) = node {
+                grads.register::<B>(node.id, g);
+            }
         }
     }
 }
 
-impl<B: MarchBackend, C: CheckpointStrategy> MarchBackend for Autodiff<B, C> {
+impl<B: MarchBackend + MarchKernels, C: CheckpointStrategy> MarchBackend for Autodiff<B, C> {
     fn march_rays(
         position: FloatTensor<Self>,
         rotation: FloatTensor<Self>,
@@ -172,16 +256,14 @@ impl<B: MarchBackend, C: CheckpointStrategy> MarchBackend for Autodiff<B, C> {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let device = position.primitive().device();
-                let host = HostVolume::read::<B>(
+                let (out, state) = B::march_keep(
                     position.into_primitive(),
                     rotation.into_primitive(),
                     scale.into_primitive(),
                     voxels.into_primitive(),
-                    scene.m,
+                    &scene,
                 );
-                let out = B::float_from_data(host.render(&scene), &device);
-                prep.finish(Arc::new(MarchState { host, scene }), out)
+                prep.finish((state, scene), out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::march_rays(
                 position.into_primitive(),
@@ -191,6 +273,25 @@ impl<B: MarchBackend, C: CheckpointStrategy> MarchBackend for Autodiff<B, C> {
                 scene,
             )),
         }
+    }
+
+    fn march_rays_stats(
+        position: FloatTensor<Self>,
+        rotation: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        voxels: FloatTensor<Self>,
+        scene: Arc<MarchScene>,
+        cap: usize,
+    ) -> FloatTensor<Self> {
+        use burn::backend::AutodiffBackend;
+        Self::from_inner(B::march_rays_stats(
+            Self::inner(position),
+            Self::inner(rotation),
+            Self::inner(scale),
+            Self::inner(voxels),
+            scene,
+            cap,
+        ))
     }
 }
 
@@ -238,9 +339,38 @@ pub fn march(
     }
 }
 
-/// A host copy of one item's volume.
+/// The GPU march of [`march`]'s inputs with `cap` candidate boxes a window,
+/// and each ray's candidate statistics: `[R, 7]`, RGB, alpha, candidates
+/// gathered, windows past the first (the times the ray found more than `cap`
+/// boxes and gathered again), 1 where more than `cap` boxes held one point
+/// and some were left out. Not differentiable. For tests and benchmarks of the
+/// kernels' candidate windows.
+///
+/// # Panics
+/// On a CPU device (its march has no candidate cap), or as [`march`].
+pub fn march_with_stats(
+    position: Tensor<2>,
+    rotation: Tensor<3>,
+    scale: Tensor<2>,
+    voxels: Tensor<3>,
+    scene: Arc<MarchScene>,
+    cap: usize,
+) -> Tensor<2> {
+    let [n, _] = position.dims();
+    let voxels = voxels.reshape([n, scene.m.pow(3), 4]);
+    Tensor::<2>::from_dispatch(<Dispatch as MarchBackend>::march_rays_stats(
+        position.into_dispatch(),
+        rotation.into_dispatch(),
+        scale.into_dispatch(),
+        voxels.into_dispatch(),
+        scene,
+        cap,
+    ))
+}
+
+/// A host copy of one item's volume (the Flex backend's march state).
 #[derive(Debug)]
-struct HostVolume {
+pub struct HostVolume {
     prims: Vec<Primitive>,
     voxels: Vec<f32>,
     voxel_shape: Vec<usize>,
@@ -297,6 +427,51 @@ impl HostVolume {
             voxels,
             voxel_shape,
         }
+    }
+
+    /// `dL/d out [R, 4]` through the core's `backward_rays`: the gradients
+    /// of position, rotation (matrix entries), scale and voxels.
+    fn backward<B: Backend>(
+        &self,
+        grad: FloatTensor<B>,
+        scene: &MarchScene,
+    ) -> [FloatTensor<B>; 4] {
+        let device = grad.device();
+        let g = read_f32::<B>(grad);
+        let r = scene.rays.len();
+        let mut g_rgb = Vec::with_capacity(3 * r);
+        let mut g_a = Vec::with_capacity(r);
+        for q in g.chunks_exact(4) {
+            g_rgb.extend_from_slice(&q[..3]);
+            g_a.push(q[3]);
+        }
+        let volume = Volume {
+            primitives: &self.prims,
+            voxels: &self.voxels,
+            m: scene.m,
+        };
+        let gr =
+            raymarch::backward_rays(&scene.rays, &scene.pose, &volume, &scene.opts, &g_rgb, &g_a)
+                .unwrap_or_else(|e| panic!("march op backward: {e}"));
+        let n = self.prims.len();
+        let upload = |v: Vec<f32>, shape: &[usize]| {
+            B::float_from_data(TensorData::new(v, shape.to_vec()), &device)
+        };
+        [
+            upload(
+                gr.position.iter().flat_map(|p| p.to_array()).collect(),
+                &[n, 3],
+            ),
+            upload(
+                gr.rotation.iter().flat_map(|m| mat_rows(*m)).collect(),
+                &[n, 3, 3],
+            ),
+            upload(
+                gr.scale.iter().flat_map(|p| p.to_array()).collect(),
+                &[n, 3],
+            ),
+            upload(gr.voxels, &self.voxel_shape),
+        ]
     }
 
     /// The core's forward: `[R, 4]` (RGB, alpha) as tensor data.

@@ -4,7 +4,8 @@
 //! | module | job |
 //! |---|---|
 //! | [`compose`] | posed mesh + transform deltas -> primitives, in burn ops (core's rules) |
-//! | [`march`](mod@march) | the ray-march op: core's `render_rays` forward, `backward_rays` backward |
+//! | [`march`](mod@march) | the ray-march op: core's `render_rays` forward, `backward_rays` backward (CPU) |
+//! | `gpu_march` | the same op as CubeCL kernels on burn's cubecl backend (features `wgpu`, `cuda`) |
 //! | [`image`] | calibration, composite over the background, grey, clip |
 //! | [`rays`] | stratified seeded pixel sampling, world rays, targets, plates |
 //! | [`batch`] | [`render_batch`]: model outputs -> recorded colour per ray |
@@ -16,6 +17,8 @@
 
 pub mod batch;
 pub mod compose;
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+pub mod gpu_march;
 pub mod image;
 pub mod march;
 pub mod rays;

@@ -1,0 +1,7 @@
+//! The ray-march op on a GPU (features `wgpu`, `cuda`): CubeCL kernels for
+//! burn's cubecl backend, tested against the core's reference marcher
+//! (`tests/gpu_march.rs`). [`launch`] is the host side; the kernels and their
+//! buffers are described in `kernel.rs`.
+
+mod kernel;
+pub mod launch;
