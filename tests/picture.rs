@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use travatar_capture::synth::capture::{Options, synthesise};
 use travatar_capture::synth::preset::{Preset, SynthConfig, default_env_dir};
+use travatar_train::device::TrainDevice;
 use travatar_train::export::run::{ExportOptions, export_run};
 use travatar_train::expression::{ExpressionOptions, fit_expression};
 use travatar_train::model::ViewFrame;
@@ -65,6 +66,7 @@ fn package() -> (PathBuf, PathBuf) {
         patch: 0,
         skip_non_finite: false,
         stop: Arc::new(AtomicBool::new(false)),
+        device: TrainDevice::Cpu,
     })
     .unwrap();
     fit_expression(&ExpressionOptions {
@@ -75,6 +77,7 @@ fn package() -> (PathBuf, PathBuf) {
         lr: 1e-3,
         seed: 0,
         progress: false,
+        device: TrainDevice::Cpu,
     })
     .unwrap();
     let pkg = fresh("avatar.travatar");
@@ -83,6 +86,7 @@ fn package() -> (PathBuf, PathBuf) {
         data: None,
         out: pkg.clone(),
         bank: 4,
+        device: TrainDevice::Cpu,
     })
     .unwrap();
     (pkg, data)

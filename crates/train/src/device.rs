@@ -73,26 +73,25 @@ impl TrainDevice {
             TrainDevice::Wgpu => open_wgpu()?,
             TrainDevice::Cuda(n) => open_cuda(*n)?,
         };
-        probe(&device).map_err(|why| anyhow::anyhow!("device {self} cannot start: {why}"))?;
+        probe(&device).map_err(|why| {
+            let hint = match self {
+                TrainDevice::Cpu => "",
+                TrainDevice::Wgpu => {
+                    " (no GPU adapter, nor Mesa's lavapipe: on Debian `apt install libvulkan1 mesa-vulkan-drivers`)"
+                }
+                TrainDevice::Cuda(_) => " (is the NVIDIA driver installed, and is the GPU index right?)",
+            };
+            anyhow::anyhow!("device {self} cannot start: {why}{hint}")
+        })?;
         Ok(device)
     }
 }
 
-/// wgpu's runtime can be initialised once per process: every later open
-/// reuses the first result.
+/// wgpu's default adapter, initialised at its first use (the probe): one
+/// runtime per process, shared by every open.
 #[cfg(feature = "wgpu")]
 fn open_wgpu() -> Result<Device> {
-    static WGPU: std::sync::OnceLock<std::result::Result<Device, String>> =
-        std::sync::OnceLock::new();
-    WGPU.get_or_init(|| {
-        Device::wgpu_options().init().map_err(|e| {
-            format!(
-                "device wgpu cannot start: {e} (no GPU adapter, nor Mesa's lavapipe: on Debian `apt install libvulkan1 mesa-vulkan-drivers`)"
-            )
-        })
-    })
-    .clone()
-    .map_err(anyhow::Error::msg)
+    Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice))
 }
 
 #[cfg(not(feature = "wgpu"))]

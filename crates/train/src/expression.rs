@@ -59,6 +59,8 @@ pub struct ExpressionOptions {
     pub seed: u64,
     /// Progress bar.
     pub progress: bool,
+    /// The device the run's encoder and the MLP compute on (`--device`).
+    pub device: crate::device::TrainDevice,
 }
 
 /// The MLP: `Linear -> LeakyReLU -> Linear -> LeakyReLU -> Linear`.
@@ -239,11 +241,11 @@ impl ExpressionOptions {
 /// earlier `expression.safetensors` and `expression.json` as they were.
 pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
     opts.validate()?;
+    let plain = opts.device.open()?;
     let FittedRun {
         info, ds, model, ..
-    } = open_fitted(&opts.run, Some(&opts.data))?;
+    } = open_fitted(&opts.run, Some(&opts.data), &plain)?;
     let (rows, matched) = arkit_rows(&ds)?;
-    let plain = Device::flex();
     let frames: Vec<_> = ds
         .frames()
         .iter()
@@ -284,7 +286,7 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
         bar.inc(1);
     }
     let (nt, nh) = (zt.len() / z_dim, zh.len() / z_dim);
-    let device = Device::flex().autodiff();
+    let device = plain.clone().autodiff();
     device.seed(opts.seed);
     let d = NAMES.len();
     let x_train = Tensor::<2>::from_data(TensorData::new(xt, [nt, d]), &device);

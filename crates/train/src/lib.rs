@@ -28,6 +28,7 @@ pub mod infer;
 pub mod io;
 pub mod loss;
 pub mod model;
+pub mod profile;
 pub mod render;
 pub mod run;
 pub mod train;

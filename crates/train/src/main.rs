@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
+use travatar_train::device::TrainDevice;
 use travatar_train::eval::sheet::{SheetOptions, write_sheet};
 use travatar_train::eval::{EvalOptions, Subject, evaluate};
 use travatar_train::export::run::{ExportOptions, export_run};
@@ -20,6 +21,7 @@ enum ViewFrameArg {
     /// World axes.
     World,
 }
+use travatar_train::train::bench::{BenchOptions, bench, table};
 use travatar_train::train::{FitOptions, Variant, fit};
 
 #[derive(Parser)]
@@ -127,9 +129,32 @@ enum Command {
         /// (default: from the image size, up to 64; 0: no patches).
         #[arg(long)]
         patch: Option<usize>,
+        /// The device to compute on: cpu, wgpu or cuda[:N] (wgpu and cuda need
+        /// a build with that feature).
+        #[arg(long, default_value = "cpu")]
+        device: TrainDevice,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Measures training steps on devices: steps/s, rays/s, peak memory and
+    /// where a step's time goes (a Markdown table on stdout).
+    Bench {
+        /// Dataset v1 folder to train on (e.g. `travatar-capture synth --preset small`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Model size: tiny, small or paper (repeatable: one row each).
+        #[arg(long = "preset", required = true, value_parser = ["tiny", "small", "paper"])]
+        presets: Vec<String>,
+        /// Device: cpu, wgpu or cuda[:N] (repeatable: one row each).
+        #[arg(long = "device", default_value = "cpu")]
+        devices: Vec<TrainDevice>,
+        /// Timed steps (and as many profiled ones after them).
+        #[arg(long, default_value_t = 10)]
+        steps: u64,
+        /// Untimed steps first (kernel compilation, caches).
+        #[arg(long, default_value_t = 2)]
+        warmup: u64,
     },
     /// Writes a run's avatar package (.travatar: decoders.onnx, manifest.json,
     /// template.glb, expression.onnx when `expression` was run).
@@ -146,6 +171,10 @@ enum Command {
         /// Expression codes in the package's bank, spread over the frames.
         #[arg(long, default_value_t = 16)]
         bank: usize,
+        /// The device to compute on: cpu, wgpu or cuda[:N] (wgpu and cuda need
+        /// a build with that feature).
+        #[arg(long, default_value = "cpu")]
+        device: TrainDevice,
     },
     /// Fits the blendshapes -> z MLP of a run (ARKit's 52 names) and adds it
     /// to the run folder; prints the held-out error as JSON.
@@ -168,6 +197,10 @@ enum Command {
         /// Seed of the initialisation.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The device to compute on: cpu, wgpu or cuda[:N] (wgpu and cuda need
+        /// a build with that feature).
+        #[arg(long, default_value = "cpu")]
+        device: TrainDevice,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -238,6 +271,10 @@ enum Command {
         /// ONNX Runtime intra-op threads (--package).
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// The device to compute on: cpu, wgpu or cuda[:N] (wgpu and cuda need
+        /// a build with that feature).
+        #[arg(long, default_value = "cpu")]
+        device: TrainDevice,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -272,6 +309,7 @@ fn run() -> anyhow::Result<i32> {
             plot_every,
             vgg,
             patch,
+            device,
             quiet,
         } => {
             let stop = Arc::new(AtomicBool::new(false));
@@ -332,6 +370,7 @@ fn run() -> anyhow::Result<i32> {
                 patch,
                 skip_non_finite,
                 stop,
+                device,
             };
             let r = fit(&opts)?;
             let done = r.end - r.start;
@@ -357,6 +396,31 @@ fn run() -> anyhow::Result<i32> {
             }
             Ok(if r.interrupted { 130 } else { 0 })
         }
+        Command::Bench {
+            data,
+            presets,
+            devices,
+            steps,
+            warmup,
+        } => {
+            let mut reports = Vec::new();
+            for preset in &presets {
+                for device in &devices {
+                    eprintln!(
+                        "bench: {preset} on {device} ({warmup} untimed, {steps} timed, {steps} profiled steps)"
+                    );
+                    reports.push(bench(&BenchOptions {
+                        data: data.clone(),
+                        preset: preset.clone(),
+                        device: *device,
+                        steps,
+                        warmup,
+                    })?);
+                }
+            }
+            print!("{}", table(&reports));
+            Ok(0)
+        }
         Command::Eval {
             run,
             package,
@@ -364,6 +428,7 @@ fn run() -> anyhow::Result<i32> {
             data,
             max_frames,
             threads,
+            device,
             quiet,
         } => {
             let subject = match (run, package) {
@@ -377,6 +442,7 @@ fn run() -> anyhow::Result<i32> {
                 max_frames,
                 threads,
                 progress: !quiet,
+                device,
             })?;
             println!("{}", serde_json::to_string_pretty(&v)?);
             Ok(0)
@@ -424,12 +490,14 @@ fn run() -> anyhow::Result<i32> {
             out,
             data,
             bank,
+            device,
         } => {
             let p = export_run(&ExportOptions {
                 run,
                 data,
                 out: out.clone(),
                 bank,
+                device,
             })?;
             eprintln!(
                 "wrote {} ({} expression codes{})",
@@ -450,6 +518,7 @@ fn run() -> anyhow::Result<i32> {
             steps,
             lr,
             seed,
+            device,
             quiet,
         } => {
             let r = fit_expression(&ExpressionOptions {
@@ -460,6 +529,7 @@ fn run() -> anyhow::Result<i32> {
                 lr,
                 seed,
                 progress: !quiet,
+                device,
             })?;
             println!("{}", serde_json::to_string_pretty(&r)?);
             Ok(0)

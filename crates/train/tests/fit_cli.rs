@@ -469,3 +469,33 @@ fn the_nl_ts_variant_trains_from_its_teacher_and_resumes_exactly() {
         "{e}"
     );
 }
+
+#[test]
+fn a_device_that_cannot_start_is_refused_before_a_run_is_written() {
+    let data = make_dataset(&tmp("dev-data"), 12, 4, false);
+    let out = tmp("dev-run");
+    let args = |device: &'static str| {
+        vec![
+            "fit".to_string(),
+            "--data".into(),
+            data.to_str().unwrap().into(),
+            "--preset".into(),
+            "tiny".into(),
+            "--out".into(),
+            out.to_str().unwrap().into(),
+            "--device".into(),
+            device.into(),
+        ]
+    };
+    let run = |device| {
+        let a = args(device);
+        err(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let e = run("tpu");
+    assert!(e.contains("unknown device \"tpu\""), "{e}");
+    if !cfg!(feature = "cuda") {
+        let e = run("cuda:1");
+        assert!(e.contains("cuda:1") && e.contains("--features cuda"), "{e}");
+    }
+    assert!(!out.exists(), "a run folder was made for a refused device");
+}

@@ -6,6 +6,7 @@
 
 mod common;
 
+use burn::prelude::Device;
 use common::{err, fit, make_dataset, tmp};
 
 #[test]
@@ -41,7 +42,7 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
     assert_eq!(info["ambient_fade"]["from"], 1);
     assert_eq!(info["ambient_fade"]["to"], 3);
     assert_eq!(info["config"]["loss"]["positivity"], 1.0);
-    let fitted = travatar_train::run::open_fitted(&out, None).unwrap();
+    let fitted = travatar_train::run::open_fitted(&out, None, &Device::flex()).unwrap();
     assert_eq!(fitted.iteration, 6);
     assert_eq!(
         fitted.model.appearance.ambient, 0.0,

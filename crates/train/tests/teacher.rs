@@ -91,7 +91,7 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
     );
 
     // The reference: eval's renderer on the same checkpoint.
-    let fitted = open_fitted(&run, Some(&data)).unwrap();
+    let fitted = open_fitted(&run, Some(&data), &Device::flex()).unwrap();
     let template = travatar_core::mesh::load_gltf(&run.join("template.glb")).unwrap();
     let layout = PrimitiveLayout::new(&template, info.config.prim_grid()).unwrap();
     let renderer = Renderer {

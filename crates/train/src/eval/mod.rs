@@ -90,6 +90,9 @@ pub struct EvalOptions {
     pub threads: usize,
     /// Show a progress bar.
     pub progress: bool,
+    /// The device a run's model decodes on (`--device`; packages decode in
+    /// ONNX Runtime on the CPU).
+    pub device: crate::device::TrainDevice,
 }
 
 /// Runs `travatar-train eval`: a JSON object with one entry per split
@@ -105,7 +108,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
                 ds,
                 model,
                 iteration,
-            } = open_fitted(run, Some(&opts.data))?;
+            } = open_fitted(run, Some(&opts.data), &opts.device.open()?)?;
             let template = travatar_core::mesh::load_gltf(&run.join(files::TEMPLATE))?;
             let layout = PrimitiveLayout::new(&template, info.config.prim_grid())?;
             let origin = glam::DVec3::from(info.template.origin);

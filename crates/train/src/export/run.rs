@@ -31,6 +31,8 @@ pub struct ExportOptions {
     pub out: PathBuf,
     /// Expression codes in the bank, spread over the dataset's frames.
     pub bank: usize,
+    /// The device the run's model is loaded on (`--device`).
+    pub device: crate::device::TrainDevice,
 }
 
 /// Training seconds recorded in the run's `timing.csv` for the iterations
@@ -58,7 +60,7 @@ pub fn export_run(opts: &ExportOptions) -> Result<Package> {
         ds,
         model,
         iteration,
-    } = open_fitted(&opts.run, opts.data.as_deref())?;
+    } = open_fitted(&opts.run, opts.data.as_deref(), &opts.device.open()?)?;
     let placed = travatar_core::mesh::load_gltf(&opts.run.join(files::TEMPLATE))?;
     let origin = glam::DVec3::from(info.template.origin).as_vec3();
     let mut template = placed.clone();

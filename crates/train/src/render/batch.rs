@@ -123,7 +123,7 @@ pub fn render_batch(
             opts: opts.march,
             m,
         });
-        let o = march(p, q, s, v, scene);
+        let o = crate::profile::timed("march forward", &device, || march(p, q, s, v, scene));
         rgb.push(o.rgb);
         alpha.push(o.alpha);
     }

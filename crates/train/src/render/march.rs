@@ -227,7 +227,14 @@ impl<B: MarchKernels> Backward<B, 4> for MarchBackward {
             vec![r, 4],
             "march backward: gradient is not [R, 4]"
         );
-        let gs = B::march_grad(state, grad, scene);
+        let device = grad.device();
+        let gs = crate::profile::timed_with(
+            "march backward",
+            || {
+                let _ = B::sync(&device);
+            },
+            || B::march_grad(state, grad, scene),
+        );
         for (node, g) in ops.parents.into_iter().zip(gs) {
             if let Some(node) = node {
                 grads.register::<B>(node.id, g);

@@ -21,15 +21,16 @@ pub struct FittedRun {
     pub info: RunInfo,
     /// The dataset, checked against the run's config and cameras.
     pub ds: Dataset,
-    /// The model of the checkpoint, on the flex CPU device.
+    /// The model of the checkpoint, on the device it was opened on.
     pub model: AvatarModel,
     /// Iterations the checkpoint had done.
     pub iteration: u64,
 }
 
-/// Opens the run in `run` with the dataset `data` (default: the run's),
-/// refusing a dataset that does not match and a broken checkpoint.
-pub fn open_fitted(run: &Path, data: Option<&Path>) -> Result<FittedRun> {
+/// Opens the run in `run` with the dataset `data` (default: the run's) and
+/// its checkpoint's model on `device`, refusing a dataset that does not
+/// match and a broken checkpoint.
+pub fn open_fitted(run: &Path, data: Option<&Path>, device: &Device) -> Result<FittedRun> {
     let info = RunInfo::load(run)?;
     let data = data.map_or_else(|| info.dataset.clone(), Path::to_path_buf);
     let ds =
@@ -42,7 +43,7 @@ pub fn open_fitted(run: &Path, data: Option<&Path>) -> Result<FittedRun> {
     )?;
     let path = run.join(files::CHECKPOINT);
     let ckpt = Checkpoint::load(&path)?;
-    let (model, _) = load_checkpoint(&ckpt, &info, &Device::flex(), &path)?;
+    let (model, _) = load_checkpoint(&ckpt, &info, device, &path)?;
     Ok(FittedRun {
         info,
         ds,

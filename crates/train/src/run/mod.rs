@@ -180,6 +180,19 @@ pub struct RunInfo {
     /// written before it: the term stays; [`ambient`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ambient_fade: Option<AmbientFade>,
+    /// The devices the run was fitted on, from which iteration each (absent
+    /// in runs written before devices: all on the CPU).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub devices: Vec<DeviceUse>,
+}
+
+/// One stretch of a run fitted on one device (`fit --device`).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct DeviceUse {
+    /// The iteration the stretch started from.
+    pub from_iteration: u64,
+    /// The device, as `--device` spells it (`cpu`, `wgpu`, `cuda:0`).
+    pub device: String,
 }
 
 /// Current version of run.json.
@@ -206,6 +219,19 @@ impl RunInfo {
             );
         }
         Ok(info)
+    }
+
+    /// Records that the run continues from `iteration` on `device`; true
+    /// when that is a change (run.json then needs saving).
+    pub fn note_device(&mut self, iteration: u64, device: &str) -> bool {
+        if self.devices.last().is_some_and(|d| d.device == device) {
+            return false;
+        }
+        self.devices.push(DeviceUse {
+            from_iteration: iteration,
+            device: device.to_string(),
+        });
+        true
     }
 
     /// Writes `RUN/run.json` atomically.

@@ -24,6 +24,7 @@
 //! [`teacher`]); [`objective`] is one step's loss, [`log`] the CSV logs and
 //! plot, [`preview`] the preview images, [`variant`] the `--variant`s.
 
+pub mod bench;
 pub mod init;
 pub mod log;
 pub mod model_init;
@@ -41,7 +42,6 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::prelude::*;
 use travatar_core::dataset::Dataset;
 
 use crate::checkpoint::Checkpoint;
@@ -122,6 +122,8 @@ pub struct FitOptions {
     /// Set (e.g. by a Ctrl-C handler) to stop after the current iteration
     /// with a checkpoint.
     pub stop: Arc<AtomicBool>,
+    /// The device the fit computes on (`--device`).
+    pub device: crate::device::TrainDevice,
 }
 
 /// What [`fit`] did.
@@ -171,14 +173,14 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             ds.dir().display()
         );
     }
-    let device = Device::flex().autodiff();
+    let device = opts.device.open()?.autodiff();
     let state = if opts.resume {
         resume_run(opts, &ds, &device)?
     } else {
         new_run(opts, &ds, &device)?
     };
     let RunState {
-        info,
+        mut info,
         template,
         mut model,
         mut optim,
@@ -186,6 +188,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         teacher,
         lock: _lock,
     } = state;
+    if info.note_device(iteration, &opts.device.to_string()) {
+        info.save(&opts.out)?;
+    }
     let mut objective = Objective::new(&info, &ds, &template, opts, &device)?.with_teacher(teacher);
     // A resumed run without a checkpoint yet starts from iteration 0.
     let checkpoint = opts.out.join(files::CHECKPOINT);
@@ -256,7 +261,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         let ts = Instant::now();
         model.appearance.ambient = AmbientFade::weight_of(info.ambient_fade.as_ref(), it);
         let batch = sampler.batch(it);
-        let (loss, mut row) = match objective.loss(&model, &batch) {
+        let step =
+            crate::profile::timed("step forward", &device, || objective.loss(&model, &batch));
+        let (loss, mut row) = match step {
             Err(e) if opts.skip_non_finite && e.is::<objective::NonFiniteStep>() => {
                 skipped += 1;
                 it += 1;
@@ -273,14 +280,18 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             }
             r => r?,
         };
-        let grads = if it < opts.warmup {
-            let mut g = loss.backward();
-            GradientsParams::from_params(&mut g, &model, &warm_ids)
-        } else {
-            GradientsParams::from_grads(loss.backward(), &model)
-        };
+        let grads = crate::profile::timed("backward", &device, || {
+            if it < opts.warmup {
+                let mut g = loss.backward();
+                GradientsParams::from_params(&mut g, &model, &warm_ids)
+            } else {
+                GradientsParams::from_grads(loss.backward(), &model)
+            }
+        });
         let before = (model.clone(), optim.clone());
-        model = optim.step(info.lr_schedule.lr(lr, it), model, grads);
+        model = crate::profile::timed("optimizer", &device, || {
+            optim.step(info.lr_schedule.lr(lr, it), model, grads)
+        });
         if let Err(e) = objective::check_parameters(&model) {
             if opts.skip_non_finite {
                 (model, optim) = before;
@@ -297,8 +308,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
                 kept_checkpoint(&opts.out)
             )));
         }
-        if let Some(d) = objective.after_step(&model, &batch)?
-            && names.last() == Some(&"discriminator")
+        if let Some(d) = crate::profile::timed("discriminator", &device, || {
+            objective.after_step(&model, &batch)
+        })? && names.last() == Some(&"discriminator")
         {
             *row.values.last_mut().unwrap() = d;
         }

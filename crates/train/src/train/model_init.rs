@@ -2,6 +2,7 @@
 //! constant, the pose head and output layers zeroed so the decoded mesh and
 //! primitives start exactly on the template, the voxels a visible shell.
 
+use burn::module::{ModuleVisitor, Param};
 use burn::prelude::*;
 use glam::Vec3;
 
@@ -11,6 +12,23 @@ use crate::model::AvatarModel;
 pub fn template_tensor(v: &[Vec3], device: &Device) -> Tensor<2> {
     let flat: Vec<f32> = v.iter().flat_map(|p| p.to_array()).collect();
     Tensor::from_data(TensorData::new(flat, [v.len(), 3]), device)
+}
+
+/// Draws every parameter of `module` that is still lazily uninitialised
+/// (burn initialises a parameter at its first use, on its device, from that
+/// backend's random stream), in the module's order, then forks it onto
+/// `device`: a module made on the CPU starts from the same weights on every
+/// device.
+pub fn materialised_on<M: Module>(module: M, device: &Device) -> M {
+    /// Reads every float parameter once.
+    struct Materialise;
+    impl ModuleVisitor for Materialise {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    module.visit(&mut Materialise);
+    module.fork(device)
 }
 
 /// Zeroes a linear layer (weights and bias; still trained).

@@ -190,11 +190,16 @@ impl Objective {
                 1
             };
             let width = if c.decoder_width >= 256 { 64 } else { 16 };
+            // Drawn on the CPU, from the random stream the model's
+            // initialisation left (`state::initial_model`), on every device.
             (
-                PatchDiscriminatorConfig::new()
-                    .with_width(width)
-                    .with_n_layers(layers)
-                    .init(device),
+                super::model_init::materialised_on(
+                    PatchDiscriminatorConfig::new()
+                        .with_width(width)
+                        .with_n_layers(layers)
+                        .init(&Device::flex().autodiff()),
+                    device,
+                ),
                 AdamConfig::new().init(),
             )
         });
@@ -431,7 +436,7 @@ impl Objective {
                 }
                 None => light.extend_from_slice(l),
             }
-            views.extend_from_slice(&self.views(f)?);
+            views.extend_from_slice(&crate::profile::timed("data", &device, || self.views(f))?);
             let cam = &self.ds.rig().cameras[it.camera];
             dirs.extend(view_direction(cam, self.origin).to_array());
             eps.extend_from_slice(&it.eps);
@@ -440,15 +445,18 @@ impl Objective {
         let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
         let views = Tensor::<4>::from_data(TensorData::new(views, [b, 3, res, res]), &device);
         let step_inputs = (light.clone(), dirs.clone());
-        let out = model.forward(AvatarInputs {
-            view_frame: self.view_frame,
-            views: views.clone(),
-            light: LightInput::Grey(light),
-            view_dir: dirs,
-            eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
+        let out = crate::profile::timed("decoders forward", &device, || {
+            model.forward(AvatarInputs {
+                view_frame: self.view_frame,
+                views: views.clone(),
+                light: LightInput::Grey(light),
+                view_dir: dirs,
+                eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
+            })
         });
         check_finite(&out)?;
-        let mut rays = self.rays(batch).context("sampling the batch's rays")?;
+        let mut rays = crate::profile::timed("data", &device, || self.rays(batch))
+            .context("sampling the batch's rays")?;
         if let Some(t) = &self.teacher {
             rays.target = t.targets(
                 views,

@@ -10,7 +10,7 @@ use travatar_core::config::{AvatarConfig, LossWeights};
 use travatar_core::dataset::Dataset;
 use travatar_core::mesh::{Mesh, load_gltf, save_mesh};
 
-use super::model_init::{init_opacity, template_tensor, zero_pose_head};
+use super::model_init::{init_opacity, materialised_on, template_tensor, zero_pose_head};
 use super::teacher;
 use super::{CREATED_BY, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
@@ -222,6 +222,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         template: placed.fit.clone(),
         created_by: CREATED_BY.into(),
         two_stage: None,
+        devices: Vec::new(),
         lr_schedule: match opts.lr_schedule {
             ScheduleKind::Constant => LrSchedule::Constant,
             ScheduleKind::Cosine => LrSchedule::cosine(opts.lr_decay_iters.unwrap_or(opts.iters)),
@@ -232,11 +233,9 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
-    device.seed(opts.seed);
     let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
     let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
-    let model = init_opacity(zero_pose_head(mc.init(device)), config.n_prim)
-        .with_template(template_tensor(&tv, device));
+    let model = initial_model(&mc, config.n_prim, &tv, opts.seed, device);
 
     Ok(RunState {
         info,
@@ -247,6 +246,24 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         teacher,
         lock,
     })
+}
+
+/// A new run's model: initialised on the CPU (flex) from `seed`, then moved
+/// to `device`, so that a run starts from the same weights on every device
+/// (each backend draws its own random numbers). The CPU's random stream
+/// goes on to the GAN's discriminator ([`Objective::new`](super::objective::Objective::new)).
+fn initial_model(
+    mc: &AvatarModelConfig,
+    n_prim: usize,
+    template: &[glam::Vec3],
+    seed: u64,
+    device: &Device,
+) -> AvatarModel {
+    let cpu = Device::flex().autodiff();
+    cpu.seed(seed);
+    let model = init_opacity(zero_pose_head(mc.init(&cpu)), n_prim)
+        .with_template(template_tensor(template, &cpu));
+    materialised_on(model, device)
 }
 
 /// A new run's `nl-ts` second stage: its teacher opened and checked
@@ -304,12 +321,10 @@ fn restart_run(
         Some(stage) => Some(teacher::Teacher::open(stage, &info, ds, device)?),
         None => None,
     };
-    device.seed(info.seed);
     let mc = AvatarModelConfig::from_avatar(&info.config, ds.rig().cameras.len())?;
     let origin = glam::DVec3::from_array(info.template.origin);
     let tv = init::model_units(&template, origin, info.config.volradius_mm);
-    let model = init_opacity(zero_pose_head(mc.init(device)), info.config.n_prim)
-        .with_template(template_tensor(&tv, device));
+    let model = initial_model(&mc, info.config.n_prim, &tv, info.seed, device);
     Ok(RunState {
         info,
         template,
