@@ -63,6 +63,49 @@ pub fn install() -> Result<Setup> {
     Ok(Setup { onnxruntime })
 }
 
+/// The feature builds run after the workspace suite, so that none of them
+/// can rot unseen: cargo's arguments, extra environment, and why.
+type FeatureJob = (
+    &'static [&'static str],
+    &'static [(&'static str, &'static str)],
+    &'static str,
+);
+
+/// What `cargo xtask test` builds and runs after the workspace suite.
+const FEATURE_JOBS: &[FeatureJob] = &[
+    (
+        &["test", "-p", "travatar", "--features", "webcam", "--lib"],
+        &[],
+        "the webcam feature; no camera exists here, the drive's capture loop \
+         is tested on frames from files by the suite",
+    ),
+    (
+        &[
+            "test",
+            "-p",
+            "travatar-train",
+            "--features",
+            "wgpu",
+            "--test",
+            "gpu_march",
+            "--test",
+            "fit_wgpu",
+        ],
+        &[],
+        "the trainer on burn's wgpu backend over lavapipe: the GPU march op \
+         against the core's marcher, a wgpu fit against the CPU's",
+    ),
+    (
+        &["check", "-p", "travatar-train", "--features", "cuda"],
+        // cubecl-cuda 0.11 builds tracel-llvm-bundler, whose build script
+        // downloads an LLVM bundle from GitHub; it skips that under DOCS_RS
+        // (which the check does not need: it links nothing).
+        &[("DOCS_RS", "1")],
+        "the trainer's cuda feature, type-checked only: building it downloads \
+         LLVM at build time, which this machine cannot",
+    ),
+];
+
 /// Set-up, then `cargo test --workspace ARGS...` with the environment the
 /// tests need; the set-up, for what runs after the suite.
 pub fn test(args: &[String]) -> Result<Setup> {
@@ -77,19 +120,19 @@ pub fn test(args: &[String]) -> Result<Setup> {
     if !status.success() {
         bail!("the test suite failed ({status})");
     }
-    // The `webcam` feature is built and its unit tests run, so that it
-    // cannot rot unseen (no camera exists here: the drive's capture loop is
-    // tested on frames from files, by the suite above).
-    let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-    cmd.current_dir(root())
-        .args(["test", "-p", "travatar", "--features", "webcam", "--lib"]);
-    configure(&mut cmd, &setup)?;
-    eprintln!("xtask: running cargo test -p travatar --features webcam --lib");
-    let status = cmd
-        .status()
-        .context("running cargo test --features webcam")?;
-    if !status.success() {
-        bail!("the webcam feature's tests failed ({status})");
+    for (args, env, why) in FEATURE_JOBS {
+        let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+        cmd.current_dir(root())
+            .args(*args)
+            .envs(env.iter().copied());
+        configure(&mut cmd, &setup)?;
+        eprintln!("xtask: running cargo {} ({why})", args.join(" "));
+        let status = cmd
+            .status()
+            .with_context(|| format!("running cargo {}", args.join(" ")))?;
+        if !status.success() {
+            bail!("cargo {} failed ({status})", args.join(" "));
+        }
     }
     Ok(setup)
 }

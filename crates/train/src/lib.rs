@@ -1,5 +1,6 @@
 //! Trainer of travatar: the relightable avatar model of TRAvatar on burn,
-//! running on burn's flex CPU backend (`Device::flex()`).
+//! running on burn's flex CPU backend (`Device::flex()`) or, with the
+//! features `wgpu` and `cuda`, on burn's cubecl GPU backends ([`device`]).
 //!
 //! The modules are layered; none imports a module above it:
 //!

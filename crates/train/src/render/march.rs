@@ -1,7 +1,10 @@
-//! The ray-march op: a burn backend extension whose forward is
-//! [`travatar_core::raymarch::render_rays`] and whose backward is
-//! [`travatar_core::raymarch::backward_rays`] (the CPU reference marcher is
-//! called, never copied).
+//! The ray-march op: a burn backend extension whose forward and backward are
+//! the MVP accumulation of [`travatar_core::raymarch`]. On the `Flex` CPU
+//! backend they are [`travatar_core::raymarch::render_rays`] and
+//! [`travatar_core::raymarch::backward_rays`] (the reference marcher is
+//! called, never copied); on burn's cubecl backends (features `wgpu`,
+//! `cuda`) they are the CubeCL kernels of `render::gpu_march`, tested
+//! against the reference.
 //!
 //! Inputs, for one batch item (all `f32`):
 //!
@@ -24,12 +27,13 @@
 //! primitives with tensor ops first (see [`super::compose::fold_pose`]) and
 //! march with [`HeadPose::IDENTITY`].
 //!
-//! The op runs on the host whatever the backend: tensors are read back,
-//! marched by the core on all cores (rayon) and written to the tensor's
-//! device. It is implemented for the `Flex` backend and for `Autodiff` over
-//! it; on other backends the dispatch panics. Invalid inputs (non-finite or
-//! negative voxels, non-positive scales, ...) panic with the core's message:
-//! a march cannot fail half way through a graph.
+//! On `Flex` the op marches on all cores (rayon); on a cubecl backend it
+//! stays on the device but for the rays, uploaded per call. It is
+//! implemented for `Flex`, for the cubecl backends and for `Autodiff` over
+//! any of them ([`MarchKernels`]); on other backends the dispatch panics.
+//! Invalid inputs (non-finite or negative voxels, non-positive scales, ...)
+//! panic on `Flex` with the core's message: a march cannot fail half way
+//! through a graph.
 
 use std::sync::Arc;
 
@@ -105,7 +109,7 @@ impl MarchBackend for Flex {}
 
 /// A backend's march that keeps what its backward pass needs, and that
 /// backward pass: the host's core marcher on Flex, the CubeCL kernels on the
-/// cubecl backend.
+/// cubecl backend (`gpu_march::backend`).
 pub trait MarchKernels: Backend {
     /// What the forward keeps for the backward.
     type State: Clone + Send + Sync + std::fmt::Debug + 'static;
@@ -149,65 +153,6 @@ impl MarchKernels for Flex {
         scene: &MarchScene,
     ) -> [FloatTensor<Self>; 4] {
         host.backward::<Self>(grad, scene)
-    }
-}
-
-#[cfg(any(feature = "wgpu", feature = "cuda"))]
-impl MarchBackend for burn_cubecl::CubeBackend {
-    fn march_rays(
-        position: FloatTensor<Self>,
-        rotation: FloatTensor<Self>,
-        scale: FloatTensor<Self>,
-        voxels: FloatTensor<Self>,
-        scene: Arc<MarchScene>,
-    ) -> FloatTensor<Self> {
-        use super::gpu_march::launch;
-        launch::forward(
-            position,
-            rotation,
-            scale,
-            voxels,
-            &scene,
-            launch::CANDIDATES,
-        )
-        .out
-    }
-
-    fn march_rays_stats(
-        position: FloatTensor<Self>,
-        rotation: FloatTensor<Self>,
-        scale: FloatTensor<Self>,
-        voxels: FloatTensor<Self>,
-        scene: Arc<MarchScene>,
-        cap: usize,
-    ) -> FloatTensor<Self> {
-        let f = super::gpu_march::launch::forward(position, rotation, scale, voxels, &scene, cap);
-        Self::float_cat(vec![f.out, f.stats], 1)
-    }
-}
-
-#[cfg(any(feature = "wgpu", feature = "cuda"))]
-impl MarchKernels for burn_cubecl::CubeBackend {
-    type State = super::gpu_march::launch::GpuMarchState;
-
-    fn march_keep(
-        position: FloatTensor<Self>,
-        rotation: FloatTensor<Self>,
-        scale: FloatTensor<Self>,
-        voxels: FloatTensor<Self>,
-        scene: &MarchScene,
-    ) -> (FloatTensor<Self>, Self::State) {
-        use super::gpu_march::launch;
-        let f = launch::forward(position, rotation, scale, voxels, scene, launch::CANDIDATES);
-        (f.out, f.state)
-    }
-
-    fn march_grad(
-        state: &Self::State,
-        grad: FloatTensor<Self>,
-        scene: &MarchScene,
-    ) -> [FloatTensor<Self>; 4] {
-        super::gpu_march::launch::backward(state, grad, scene)
     }
 }
 

@@ -4,7 +4,7 @@
 //! | module | job |
 //! |---|---|
 //! | [`compose`] | posed mesh + transform deltas -> primitives, in burn ops (core's rules) |
-//! | [`march`](mod@march) | the ray-march op: core's `render_rays` forward, `backward_rays` backward (CPU) |
+//! | [`march`](mod@march) | the ray-march op: core's `render_rays` forward, `backward_rays` backward on `Flex`; dispatch to `gpu_march` on cubecl |
 //! | `gpu_march` | the same op as CubeCL kernels on burn's cubecl backend (features `wgpu`, `cuda`) |
 //! | [`image`] | calibration, composite over the background, grey, clip |
 //! | [`rays`] | stratified seeded pixel sampling, world rays, targets, plates |

@@ -25,6 +25,7 @@
 //! plot, [`preview`] the preview images, [`variant`] the `--variant`s.
 
 pub mod bench;
+pub mod host_batch;
 pub mod init;
 pub mod log;
 pub mod model_init;
@@ -212,7 +213,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         .iter()
         .map(|n| ds.rig().cameras.iter().position(|c| &c.name == n).unwrap())
         .collect();
-    let mut sampler = sampler::Sampler::new(
+    let sampler = sampler::Sampler::new(
         info.seed,
         ds.frames().len(),
         cams,
@@ -220,6 +221,8 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         info.config.z_dim,
     );
     let total = opts.iters;
+    // The steps' images and rays, made on a worker thread ahead of them.
+    let mut prefetch = host_batch::Prefetch::start(objective.host(), sampler, iteration, total)?;
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(total);
         b.set_style(
@@ -260,9 +263,10 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         }
         let ts = Instant::now();
         model.appearance.ambient = AmbientFade::weight_of(info.ambient_fade.as_ref(), it);
-        let batch = sampler.batch(it);
-        let step =
-            crate::profile::timed("step forward", &device, || objective.loss(&model, &batch));
+        let (batch, host) = crate::profile::timed("data", &device, || prefetch.next(it))?;
+        let step = crate::profile::timed("step forward", &device, || {
+            objective.loss(&model, &batch, host)
+        });
         let (loss, mut row) = match step {
             Err(e) if opts.skip_non_finite && e.is::<objective::NonFiniteStep>() => {
                 skipped += 1;

@@ -10,27 +10,23 @@
 //! already makes them grey). Ray origins are moved by `-origin` so the
 //! marcher's model space is centred on the subject (see [`super::init`]).
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
-use travatar_core::dataset::mask::plate_difference_mask;
-use travatar_core::dataset::{Backgrounds, Dataset};
-use travatar_core::imageio::LinearImage;
+use travatar_core::dataset::Dataset;
 use travatar_core::mesh::Mesh;
 use travatar_core::primitives::PrimitiveLayout;
-use travatar_core::raymarch::pixel_ray;
 
+use super::host_batch::{HostBatch, HostSource};
 use super::sampler::Batch;
 use super::teacher::Teacher;
 use super::{FitOptions, Variant};
 use crate::checkpoint::Checkpoint;
-use crate::data::encoder_views;
 use crate::infer::{Placement, view_direction};
 use crate::loss::{
     GanKind, LaplacianConfig, LaplacianLoss, LossInputs, LossSet, PatchDiscriminator,
@@ -39,9 +35,7 @@ use crate::loss::{
 };
 use crate::model::AvatarOutputs;
 use crate::model::{AvatarInputs, AvatarModel, LightInput, ViewFrame};
-use crate::render::{
-    ImageSample, LayoutTensors, RayBatch, RenderOptions, SampleOptions, render_batch, sample_rays,
-};
+use crate::render::{LayoutTensors, RenderOptions, render_batch};
 use crate::run::{RaySampling, RunInfo};
 
 /// The logged values of one step, in [`Objective::names`] order.
@@ -103,7 +97,6 @@ pub struct Objective {
     radiance_scale: f32,
     /// The `nl-ts` variant's first stage: targets and lights come from it.
     teacher: Option<Teacher>,
-    encoder: [String; 3],
     res: usize,
     n_lights: usize,
     z_dim: usize,
@@ -117,7 +110,8 @@ pub struct Objective {
     disc: Option<(PatchDiscriminator, ModuleOptimizer)>,
     lr: f64,
     names: Vec<&'static str>,
-    views: HashMap<u64, Arc<Vec<f32>>>,
+    /// The host side of the steps (shared with the prefetch thread).
+    host: Arc<HostSource>,
     /// Patches of the last step (real, fake) for the discriminator.
     last_patches: Option<(Tensor<4>, Tensor<4>)>,
     /// The dataset (frames, images); kept by path to reopen cheaply.
@@ -253,7 +247,6 @@ impl Objective {
             view_frame: info.view_frame,
             radiance_scale,
             teacher: None,
-            encoder: info.encoder_cameras.clone(),
             res: c.encoder_res,
             n_lights: c.n_lights,
             z_dim: c.z_dim,
@@ -267,7 +260,15 @@ impl Objective {
             disc,
             lr: c.lr,
             names,
-            views: HashMap::new(),
+            host: Arc::new(HostSource::new(
+                ds.clone(),
+                info.encoder_cameras.clone(),
+                c.encoder_res,
+                c.rays_per_image,
+                patch,
+                origin,
+                info.sampling,
+            )),
             last_patches: None,
             ds,
             device: device.clone(),
@@ -282,144 +283,29 @@ impl Objective {
         self
     }
 
+    /// The host side of the steps, for a [`super::host_batch::Prefetch`].
+    pub fn host(&self) -> Arc<HostSource> {
+        self.host.clone()
+    }
+
     /// Column names of the loss log (the weighted total, then each term's
     /// unweighted value).
     pub fn names(&self) -> Vec<&'static str> {
         self.names.clone()
     }
 
-    fn views(&mut self, frame: u64) -> Result<Arc<Vec<f32>>> {
-        if let Some(v) = self.views.get(&frame) {
-            return Ok(v.clone());
-        }
-        if self.views.len() >= 4096 {
-            self.views.clear();
-        }
-        let v = Arc::new(encoder_views(
-            &self.ds,
-            &self.encoder,
-            frame,
-            self.res,
-            false,
-        )?);
-        self.views.insert(frame, v.clone());
-        Ok(v)
-    }
-
-    /// The rays of a batch: stratified, then the patches.
-    fn rays(&self, batch: &Batch) -> Result<RayBatch> {
-        let ds = &self.ds;
-        let mut imgs: Vec<(Arc<LinearImage>, Option<Arc<LinearImage>>)> = Vec::new();
-        for it in &batch.items {
-            let cam = &ds.rig().cameras[it.camera];
-            let f = self.ds_frames[it.frame].0;
-            let img = ds.image(&cam.name, f)?;
-            let bg = match ds.manifest().backgrounds {
-                Backgrounds::None => None,
-                _ => Some(ds.background(&cam.name, f)?),
-            };
-            imgs.push((img, bg));
-        }
-        let focus: Vec<Option<Vec<bool>>> = imgs
-            .iter()
-            .map(|(img, bg)| match bg {
-                Some(bg) if self.sampling.focus_fraction > 0.0 => {
-                    plate_difference_mask(img, bg).map(Some)
-                }
-                _ => Ok(None),
-            })
-            .collect::<travatar_core::Result<_>>()?;
-        let samples: Vec<ImageSample> = batch
-            .items
-            .iter()
-            .zip(&imgs)
-            .zip(&focus)
-            .map(|((it, (img, bg)), focus)| {
-                let cam = &ds.rig().cameras[it.camera];
-                ImageSample {
-                    camera: cam,
-                    camera_index: it.camera,
-                    image: img,
-                    background: bg.as_deref(),
-                    gain: ds.manifest().gain_of(&cam.name),
-                    focus: focus.as_deref(),
-                }
-            })
-            .collect();
-        let mut rb = sample_rays(
-            &samples,
-            &SampleOptions {
-                rays_per_image: self.rays,
-                seed: batch.ray_seed,
-                jitter: false,
-                focus_fraction: self.sampling.focus_fraction,
-            },
-        )?;
-        if self.patch > 0 {
-            let p = self.patch;
-            let mut target = Vec::new();
-            let mut bgv = Vec::new();
-            let mut weight = Vec::new();
-            let r = self.rays;
-            for (b, (it, s)) in batch.items.iter().zip(&samples).enumerate() {
-                let (w, h) = (s.camera.width as usize, s.camera.height as usize);
-                let (p, x0, y0) = if p <= w && p <= h {
-                    let x0 = (it.patch[0] * (w - p + 1) as f64) as usize;
-                    let y0 = (it.patch[1] * (h - p + 1) as f64) as usize;
-                    (p, x0.min(w - p), y0.min(h - p))
-                } else {
-                    anyhow::bail!(
-                        "patch side {p} does not fit camera {:?} ({w}x{h}); pass a smaller --patch",
-                        s.camera.name
-                    );
-                };
-                let old_t = &rb.target[b * r * 3..(b + 1) * r * 3];
-                target.extend_from_slice(old_t);
-                weight.extend_from_slice(&rb.weight[b * r..(b + 1) * r]);
-                weight.extend(std::iter::repeat_n(1.0, p * p));
-                if let Some(bg) = &rb.background {
-                    bgv.extend_from_slice(&bg[b * r * 3..(b + 1) * r * 3]);
-                }
-                for j in y0..y0 + p {
-                    for i in x0..x0 + p {
-                        rb.rays[b].push(pixel_ray(s.camera, i as f64, j as f64));
-                        rb.pixels[b].push([i as u32, j as u32]);
-                        let px = s.image.pixel(i as u32, j as u32).unwrap();
-                        if px.len() == 1 {
-                            target.extend_from_slice(&[px[0]; 3]);
-                        } else {
-                            target.extend_from_slice(&px[..3]);
-                        }
-                        if let Some(bg) = s.background {
-                            let q = bg.pixel(i as u32, j as u32).unwrap();
-                            if q.len() == 1 {
-                                bgv.extend_from_slice(&[q[0]; 3]);
-                            } else {
-                                bgv.extend_from_slice(&q[..3]);
-                            }
-                        }
-                    }
-                }
-            }
-            rb.target = target;
-            rb.weight = weight;
-            if rb.background.is_some() {
-                rb.background = Some(bgv);
-            }
-            rb.rays_per_image = r + p * p;
-        }
-        for ray in rb.rays.iter_mut().flatten() {
-            ray.origin -= self.origin;
-        }
-        Ok(rb)
-    }
-
     /// The weighted loss of `batch` (to call `backward` on) and the logged values.
-    pub fn loss(&mut self, model: &AvatarModel, batch: &Batch) -> Result<(Tensor<1>, StepLog)> {
+    /// `host` is the batch's host inputs ([`HostSource::prepare`], made ahead
+    /// by [`super::host_batch::Prefetch`]).
+    pub fn loss(
+        &mut self,
+        model: &AvatarModel,
+        batch: &Batch,
+        host: HostBatch,
+    ) -> Result<(Tensor<1>, StepLog)> {
         let b = batch.items.len();
         let (res, nl, zd) = (self.res, self.n_lights, self.z_dim);
         let device = self.device.clone();
-        let mut views = Vec::with_capacity(b * 3 * res * res);
         let mut light = Vec::with_capacity(b * nl);
         let mut dirs = Vec::with_capacity(b * 3);
         let mut eps = Vec::with_capacity(b * zd);
@@ -427,8 +313,7 @@ impl Objective {
         // frame's total light, drawn from the step's seed (exact resume).
         let mut env_rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x7e5);
         for it in &batch.items {
-            let (f, l) = &self.ds_frames[it.frame];
-            let f = *f;
+            let (_, l) = &self.ds_frames[it.frame];
             match &self.teacher {
                 Some(t) => {
                     let k = env_rng.random_range(0..t.bank().len());
@@ -436,13 +321,13 @@ impl Objective {
                 }
                 None => light.extend_from_slice(l),
             }
-            views.extend_from_slice(&crate::profile::timed("data", &device, || self.views(f))?);
             let cam = &self.ds.rig().cameras[it.camera];
             dirs.extend(view_direction(cam, self.origin).to_array());
             eps.extend_from_slice(&it.eps);
         }
         let light = Tensor::<2>::from_data(TensorData::new(light, [b, nl]), &device);
         let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
+        let HostBatch { views, rays } = host;
         let views = Tensor::<4>::from_data(TensorData::new(views, [b, 3, res, res]), &device);
         let step_inputs = (light.clone(), dirs.clone());
         let out = crate::profile::timed("decoders forward", &device, || {
@@ -455,8 +340,7 @@ impl Objective {
             })
         });
         check_finite(&out)?;
-        let mut rays = crate::profile::timed("data", &device, || self.rays(batch))
-            .context("sampling the batch's rays")?;
+        let mut rays = rays;
         if let Some(t) = &self.teacher {
             rays.target = t.targets(
                 views,
