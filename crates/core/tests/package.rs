@@ -51,6 +51,7 @@ fn package(with_expression: bool) -> Package {
                 outputs: interface::expression_outputs(&config),
             },
             blendshapes,
+            source: Default::default(),
         }),
         template: TemplateFile {
             file: TEMPLATE_FILE.into(),
@@ -431,4 +432,31 @@ fn reads_a_zip_from_memory() {
         e.contains("avatars/memory.travatar") && e.contains("lights.count"),
         "{e}"
     );
+}
+
+#[test]
+fn an_expression_models_source_is_kept_and_an_older_package_without_it_means_blendshapes() {
+    let mut p = package(true);
+    p.manifest.expression.as_mut().unwrap().source = ExpressionSource::Tracker;
+    let path = tmp("source.travatar");
+    p.write(&path, PackageForm::Zip).unwrap();
+    let back = Package::read(&path).unwrap();
+    assert_eq!(
+        back.manifest.expression.as_ref().unwrap().source,
+        ExpressionSource::Tracker
+    );
+    edit_manifest(&path, |v| {
+        let e = v["expression"].as_object_mut().unwrap();
+        assert_eq!(e.remove("source"), Some(serde_json::json!("tracker")));
+    });
+    let back = Package::read(&path).unwrap();
+    assert_eq!(
+        back.manifest.expression.as_ref().unwrap().source,
+        ExpressionSource::Blendshapes
+    );
+    edit_manifest(&path, |v| {
+        v["expression"]["source"] = serde_json::json!("webcam")
+    });
+    let e = read_err(&path);
+    assert!(e.contains("webcam") && e.contains("tracker"), "{e}");
 }

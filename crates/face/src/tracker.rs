@@ -263,6 +263,13 @@ impl Tracker {
         self.roi = Some(roi_of_detection(detection, self.options.roi_scale));
     }
 
+    /// Starts the next frame's landmarks from `roi` (a region known without
+    /// the detector, e.g. a rig's projection of the head); as after a
+    /// detection, a region in which no face is confirmed is dropped.
+    pub fn follow_region(&mut self, roi: Roi) {
+        self.roi = Some(roi);
+    }
+
     /// Tracks `frame`, taken at `time` seconds (for the smoothing).
     pub fn track(&mut self, frame: &Frame, time: f64) -> Result<Tracked, FaceError> {
         let (mean, spread) = frame.luma_stats();

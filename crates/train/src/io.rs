@@ -35,9 +35,18 @@ pub struct TensorEntry {
 
 /// Reads every tensor of a tensor file (see the module docs), by name.
 pub fn read_tensor_file(path: &Path) -> Result<BTreeMap<String, TensorEntry>> {
+    Ok(read_tensor_file_with_metadata(path)?.0)
+}
+
+/// Reads every tensor of a tensor file, by name, and its `__metadata__`
+/// (empty when the file has none).
+pub fn read_tensor_file_with_metadata(path: &Path) -> Result<(Tensors, BTreeMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse(&bytes).map_err(|m| Error::format(path, m))
 }
+
+/// The tensors of a file, by name.
+pub type Tensors = BTreeMap<String, TensorEntry>;
 
 /// Writes `tensors` (and optional string metadata) as a tensor file,
 /// atomically. Errors when a tensor's data does not match its shape.
@@ -83,7 +92,7 @@ pub fn write_tensor_file(
     io::write_atomic(path, &out)
 }
 
-fn parse(bytes: &[u8]) -> std::result::Result<BTreeMap<String, TensorEntry>, String> {
+fn parse(bytes: &[u8]) -> std::result::Result<(Tensors, BTreeMap<String, String>), String> {
     if bytes.len() < 8 {
         return Err("not a tensor file: shorter than its 8-byte header length".into());
     }
@@ -103,8 +112,18 @@ fn parse(bytes: &[u8]) -> std::result::Result<BTreeMap<String, TensorEntry>, Str
     let data = &body[n..];
     let mut out = BTreeMap::new();
     let mut ranges = Vec::new();
+    let mut metadata = BTreeMap::new();
     for (name, info) in header {
         if name == "__metadata__" {
+            let Value::Object(m) = info else {
+                return Err("__metadata__ is not a JSON object".into());
+            };
+            for (k, v) in m {
+                let Value::String(v) = v else {
+                    return Err(format!("__metadata__ {k:?} is not a string"));
+                };
+                metadata.insert(k, v);
+            }
             continue;
         }
         let field = |k: &str| {
@@ -156,7 +175,7 @@ fn parse(bytes: &[u8]) -> std::result::Result<BTreeMap<String, TensorEntry>, Str
             ));
         }
     }
-    Ok(out)
+    Ok((out, metadata))
 }
 
 fn usizes(v: &Value) -> Option<Vec<usize>> {

@@ -9,7 +9,7 @@ use travatar_train::device::TrainDevice;
 use travatar_train::eval::sheet::{SheetOptions, write_sheet};
 use travatar_train::eval::{EvalOptions, Subject, evaluate};
 use travatar_train::export::run::{ExportOptions, export_run};
-use travatar_train::expression::{ExpressionOptions, fit_expression};
+use travatar_train::expression::{ExpressionOptions, ExpressionSource, fit_expression};
 use travatar_train::model::ViewFrame;
 use travatar_train::run::{L1Rays, ScheduleKind};
 
@@ -182,9 +182,22 @@ enum Command {
         /// Run folder written by `fit`.
         #[arg(long)]
         run: PathBuf,
-        /// Dataset with blendshapes.csv.
+        /// Dataset with blendshapes.csv (or, with --source tracker, images of
+        /// the face at --camera).
         #[arg(long)]
         data: PathBuf,
+        /// What reads the weights: the dataset's blendshapes.csv, or the face
+        /// tracker on the capture's frontal camera (then drive the avatar
+        /// with the same tracker: a webcam, a video).
+        #[arg(long, default_value = "blendshapes", value_parser = ["blendshapes", "tracker"])]
+        source: String,
+        /// The tracker's camera (default: the run's frontal encoder camera).
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// The tracker's neutral face where the capture has no `neutral`
+        /// segment: its first N tracked frames.
+        #[arg(long, value_name = "N", default_value_t = 30)]
+        neutral_frames: usize,
         /// Hidden width of the 3-layer MLP.
         #[arg(long, default_value_t = 128)]
         hidden: usize,
@@ -514,6 +527,9 @@ fn run() -> anyhow::Result<i32> {
         Command::Expression {
             run,
             data,
+            source,
+            camera,
+            neutral_frames,
             hidden,
             steps,
             lr,
@@ -524,6 +540,13 @@ fn run() -> anyhow::Result<i32> {
             let r = fit_expression(&ExpressionOptions {
                 run,
                 data,
+                source: if source == "tracker" {
+                    ExpressionSource::Tracker
+                } else {
+                    ExpressionSource::Blendshapes
+                },
+                camera,
+                neutral_frames,
                 hidden,
                 steps,
                 lr,

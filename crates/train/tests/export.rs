@@ -409,6 +409,7 @@ fn package_round_trip_with_expression_model() {
         Some(ExpressionExport {
             mlp,
             blendshapes: blendshapes.clone(),
+            source: ExpressionSource::Tracker,
         }),
     );
     let dir = std::env::temp_dir().join(format!("travatar-export-test-{}", std::process::id()));
@@ -418,6 +419,10 @@ fn package_round_trip_with_expression_model() {
     assert_eq!(back, written);
     let m = &back.manifest;
     assert_eq!(m.config, f.config);
+    assert_eq!(
+        m.expression.as_ref().unwrap().source,
+        ExpressionSource::Tracker
+    );
     assert_eq!(m.lights.count, f.config.n_lights);
     assert!(m.provenance.exporter.starts_with("travatar-train "));
     assert_eq!(m.provenance.exported_at.len(), 20);
@@ -659,6 +664,7 @@ fn export_refuses_mismatched_inputs() {
             leaky_slope: 0.2,
         },
         blendshapes: vec!["a".into(), "b".into()],
+        source: ExpressionSource::Blendshapes,
     });
     let e = build_package(&f.model, &s).unwrap_err().to_string();
     assert!(

@@ -241,6 +241,35 @@ pub struct ExpressionFile {
     /// Names of the blendshapes, in input order (those of `template.glb`'s
     /// morph targets, ARKit's names where the capture used them).
     pub blendshapes: Vec<String>,
+    /// What the weights were read by when the model was fitted, so what
+    /// should drive it: the capture's blendshape weights (Live Link Face or
+    /// the capture's own), or the face tracker's reading of the capture's
+    /// images. Absent in packages written before it existed: blendshapes.
+    #[serde(default)]
+    pub source: ExpressionSource,
+}
+
+/// What read the blendshape weights an expression model was fitted on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExpressionSource {
+    /// The capture's `blendshapes.csv` (ARKit weights, e.g. Live Link Face
+    /// recorded beside the capture, or a synthetic capture's truth).
+    #[default]
+    Blendshapes,
+    /// `travatar-face`'s tracker on the capture's frontal camera: drive the
+    /// avatar with the same tracker (a webcam, a video).
+    Tracker,
+}
+
+impl ExpressionSource {
+    /// The name in the manifest and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExpressionSource::Blendshapes => "blendshapes",
+            ExpressionSource::Tracker => "tracker",
+        }
+    }
 }
 
 /// `template.glb`.

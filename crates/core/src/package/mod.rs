@@ -34,9 +34,9 @@ mod validate;
 
 pub use archive::{Package, ReadLimits, glb_bytes, parse_manifest};
 pub use manifest::{
-    BATCH, DimSpec, ExpressionCode, ExpressionFile, FORMAT_NAME, FORMAT_VERSION, LENGTH_UNIT,
-    LightScale, Lights, Manifest, OnnxFile, Provenance, TemplateFile, TensorSpec, Units, utc_now,
-    utc_timestamp,
+    BATCH, DimSpec, ExpressionCode, ExpressionFile, ExpressionSource, FORMAT_NAME, FORMAT_VERSION,
+    LENGTH_UNIT, LightScale, Lights, Manifest, OnnxFile, Provenance, TemplateFile, TensorSpec,
+    Units, utc_now, utc_timestamp,
 };
 
 /// The manifest's file name.

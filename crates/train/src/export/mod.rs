@@ -38,9 +38,9 @@ use travatar_core::package::interface::{
     decoder_inputs, decoder_outputs, expression_inputs, expression_outputs,
 };
 use travatar_core::package::{
-    DECODERS_FILE, DimSpec, EXPRESSION_FILE, ExpressionCode, ExpressionFile, FORMAT_NAME,
-    FORMAT_VERSION, LightScale, Lights, Manifest, OnnxFile, Package, PackageForm, Provenance,
-    TEMPLATE_FILE, TemplateFile, Units, glb_bytes, utc_now,
+    DECODERS_FILE, DimSpec, EXPRESSION_FILE, ExpressionCode, ExpressionFile, ExpressionSource,
+    FORMAT_NAME, FORMAT_VERSION, LightScale, Lights, Manifest, OnnxFile, Package, PackageForm,
+    Provenance, TEMPLATE_FILE, TemplateFile, Units, glb_bytes, utc_now,
 };
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::{Error, Result};
@@ -60,6 +60,8 @@ pub struct ExpressionExport<'a> {
     pub mlp: Mlp<'a>,
     /// Blendshape names, in input order.
     pub blendshapes: Vec<String>,
+    /// What read the weights it was fitted on.
+    pub source: ExpressionSource,
 }
 
 /// Everything a package holds besides the model's weights.
@@ -101,6 +103,7 @@ pub fn build_package(model: &AvatarModel, spec: &ExportSpec<'_>) -> Result<Packa
                     outputs: expression_outputs(config),
                 },
                 blendshapes: e.blendshapes.clone(),
+                source: e.source,
             };
             (Some(file), Some(bytes))
         }

@@ -113,5 +113,6 @@ pub fn expression_export(record: &ExpressionRecord) -> ExpressionExport<'_> {
             leaky_slope: expression::SLOPE,
         },
         blendshapes: record.names.clone(),
+        source: record.source,
     }
 }

@@ -4,14 +4,19 @@
 //! avatar.
 //!
 //! Inputs are ARKit's 52 blendshapes in [`travatar_core::drive::arkit::NAMES`]
-//! order, whatever the dataset's columns are (matched case-insensitively;
-//! channels the dataset lacks are 0, so a live drive feeds the same vector).
+//! order, read by one of two sources ([`ExpressionSource`]): the dataset's
+//! `blendshapes.csv` (whatever its columns are, matched case-insensitively;
+//! channels the dataset lacks are 0, so a live drive feeds the same vector),
+//! or the face tracker on the capture's frontal camera ([`tracker`]), so that
+//! the same tracker on a webcam drives the avatar as it read the capture.
 //! Every tenth frame (in index order) is held out; the report gives the
 //! held-out mean squared error of the MLP against a zero-`z` and a mean-`z`
 //! baseline. The network goes to `expression.safetensors` in the run folder
 //! (tensors `layers.<i>.weight [d_in, d_out]`, `layers.<i>.bias [d_out]`)
 //! and the report to `expression.json`; `travatar-train export` adds it to
-//! the package as `expression.onnx`.
+//! the package as `expression.onnx`, recording the source.
+
+pub mod tracker;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -25,9 +30,10 @@ use burn::tensor::activation::leaky_relu;
 use serde::Serialize;
 use travatar_core::dataset::{Dataset, reorder_blendshapes};
 use travatar_core::drive::arkit::NAMES;
+pub use travatar_core::package::ExpressionSource;
 
 use crate::infer::encode_frame;
-use crate::io::{TensorEntry, read_tensor_file, write_tensor_file};
+use crate::io::{TensorEntry, read_tensor_file_with_metadata, write_tensor_file};
 use crate::run::{FittedRun, open_fitted};
 
 /// File of the fitted network in a run folder.
@@ -49,6 +55,14 @@ pub struct ExpressionOptions {
     pub run: PathBuf,
     /// Dataset with `blendshapes.csv` (the run's or another take of the subject).
     pub data: PathBuf,
+    /// What reads the weights: the dataset's `blendshapes.csv` or the face
+    /// tracker on `camera`'s images.
+    pub source: ExpressionSource,
+    /// The tracker's camera (default: the run's frontal encoder camera).
+    pub camera: Option<String>,
+    /// The tracker's neutral face where the capture has no `neutral`
+    /// segment: its first this many tracked frames (at least 1).
+    pub neutral_frames: usize,
     /// Hidden width of the MLP, 1 to [`MAX_HIDDEN`].
     pub hidden: usize,
     /// Adam steps (full batch), 1 to [`MAX_STEPS`].
@@ -103,6 +117,8 @@ pub struct ExpressionRecord {
     pub mlp: ExpressionMlp,
     /// Input names (ARKit order).
     pub names: Vec<String>,
+    /// What read the weights it was fitted on.
+    pub source: ExpressionSource,
 }
 
 impl ExpressionRecord {
@@ -112,7 +128,15 @@ impl ExpressionRecord {
         if !path.exists() {
             return Ok(None);
         }
-        let tensors = read_tensor_file(&path)?;
+        let (tensors, meta) = read_tensor_file_with_metadata(&path)?;
+        let source = match meta.get("source").map(String::as_str) {
+            None | Some("blendshapes") => ExpressionSource::Blendshapes,
+            Some("tracker") => ExpressionSource::Tracker,
+            Some(other) => bail!(
+                "{}: metadata source {other:?}, expected \"blendshapes\" or \"tracker\"",
+                path.display()
+            ),
+        };
         let mut layers = Vec::new();
         for i in 0.. {
             let (Some(w), Some(b)) = (
@@ -154,6 +178,7 @@ impl ExpressionRecord {
         Ok(Some(ExpressionRecord {
             mlp: ExpressionMlp { layers },
             names: NAMES.iter().map(|s| s.to_string()).collect(),
+            source,
         }))
     }
 }
@@ -161,11 +186,19 @@ impl ExpressionRecord {
 /// The report of a fit (also `expression.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct ExpressionReport {
+    /// What read the weights.
+    pub source: ExpressionSource,
+    /// With the tracker: its camera, the frames it read a face in, the
+    /// neutral frames, the frames cropped from the rig and those lost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracker: Option<TrackerSummary>,
     /// Frames used for training / held out.
     pub train_frames: usize,
     /// Held-out frames.
     pub held_out_frames: usize,
-    /// Dataset blendshape columns that are ARKit names.
+    /// Input weights that carry a signal: the dataset's blendshape columns
+    /// that are ARKit names, or the tracker's weights that are not 0 in
+    /// every frame.
     pub matched_blendshapes: usize,
     /// Held-out mean squared error of the MLP's `z`.
     pub held_out_mse: f64,
@@ -175,6 +208,22 @@ pub struct ExpressionReport {
     pub mean_z_mse: f64,
     /// Training MSE at the end.
     pub train_mse: f64,
+}
+
+/// The tracker's part of an [`ExpressionReport`].
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackerSummary {
+    /// The camera whose images were tracked.
+    pub camera: String,
+    /// Frames in which a face was read.
+    pub tracked_frames: usize,
+    /// Frames taken as the neutral face.
+    pub neutral_frames: usize,
+    /// Tracked frames whose region came from the rig's projection of the
+    /// head (the detector found no face in them).
+    pub cropped_from_rig: usize,
+    /// Frames in which no face was read (left out of the fit).
+    pub lost_frames: usize,
 }
 
 /// The dataset's blendshape rows as 52-vectors in ARKit order, by frame.
@@ -245,7 +294,56 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
     let FittedRun {
         info, ds, model, ..
     } = open_fitted(&opts.run, Some(&opts.data), &plain)?;
-    let (rows, matched) = arkit_rows(&ds)?;
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(0);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
+            )
+            .unwrap(),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let (rows, matched, summary) = match opts.source {
+        ExpressionSource::Blendshapes => {
+            let (rows, matched) = arkit_rows(&ds)?;
+            (rows, matched, None)
+        }
+        ExpressionSource::Tracker => {
+            let camera = opts
+                .camera
+                .clone()
+                .unwrap_or_else(|| info.encoder_cameras[0].clone());
+            bar.set_length(ds.frames().len() as u64);
+            bar.set_message(format!("tracking camera {camera}"));
+            let origin = glam::DVec3::from(info.template.origin);
+            let radius = f64::from(info.config.volradius_mm);
+            let reading =
+                tracker::read_capture(&ds, &camera, origin, radius, opts.neutral_frames, &bar)?;
+            if reading.cropped_from_rig > 0 {
+                bar.suspend(|| {
+                    eprintln!(
+                        "note: the detector found no face in {} of camera {camera}'s images; \
+                         their face region is the rig's projection of the head",
+                        reading.cropped_from_rig
+                    )
+                });
+            }
+            let matched = (0..NAMES.len())
+                .filter(|&k| reading.rows.values().any(|r| r[k] != 0.0))
+                .count();
+            let summary = TrackerSummary {
+                camera,
+                tracked_frames: reading.rows.len(),
+                neutral_frames: reading.neutral.len(),
+                cropped_from_rig: reading.cropped_from_rig,
+                lost_frames: reading.lost.len(),
+            };
+            (reading.rows, matched, Some(summary))
+        }
+    };
     let frames: Vec<_> = ds
         .frames()
         .iter()
@@ -253,24 +351,18 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
         .collect();
     if frames.len() < 10 {
         bail!(
-            "dataset {}: {} frames have blendshape weights; the expression MLP needs at least 10",
+            "dataset {}: {} frames have {}; the expression MLP needs at least 10",
             ds.dir().display(),
-            frames.len()
+            frames.len(),
+            match opts.source {
+                ExpressionSource::Blendshapes => "blendshape weights",
+                ExpressionSource::Tracker => "a face the tracker read",
+            }
         );
     }
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new((frames.len() + opts.steps) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]",
-            )
-            .unwrap(),
-        );
-        b.set_message("encoding frames");
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    bar.set_position(0);
+    bar.set_length((frames.len() + opts.steps) as u64);
+    bar.set_message("encoding frames");
     let z_dim = info.config.z_dim;
     let (mut xt, mut zt, mut xh, mut zh) = (vec![], vec![], vec![], vec![]);
     for (i, f) in frames.iter().enumerate() {
@@ -328,6 +420,8 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
     }
     let mean_rep: Vec<f32> = (0..nh).flat_map(|_| mean.iter().copied()).collect();
     let report = ExpressionReport {
+        source: opts.source,
+        tracker: summary,
         train_frames: nt,
         held_out_frames: nh,
         matched_blendshapes: matched,
@@ -345,7 +439,7 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
             bail!("the expression fit's {what} is {v}: nothing written");
         }
     }
-    save(&mlp, &opts.run)?;
+    save(&mlp, opts.source, &opts.run)?;
     travatar_core::io::write_atomic(
         &opts.run.join(REPORT_FILE),
         serde_json::to_string_pretty(&report)?.as_bytes(),
@@ -355,7 +449,7 @@ pub fn fit_expression(opts: &ExpressionOptions) -> Result<ExpressionReport> {
 
 /// Writes the network to the run's `expression.safetensors`; refuses (and
 /// writes nothing) when a weight is not finite.
-fn save(mlp: &ExpressionMlp, run: &Path) -> Result<()> {
+fn save(mlp: &ExpressionMlp, source: ExpressionSource, run: &Path) -> Result<()> {
     let mut tensors = BTreeMap::new();
     for (i, l) in mlp.layers.iter().enumerate() {
         let w = l.weight.val();
@@ -385,7 +479,10 @@ fn save(mlp: &ExpressionMlp, run: &Path) -> Result<()> {
             );
         }
     }
-    let meta = BTreeMap::from([("inputs".to_string(), NAMES.join(","))]);
+    let meta = BTreeMap::from([
+        ("inputs".to_string(), NAMES.join(",")),
+        ("source".to_string(), source.name().to_string()),
+    ]);
     write_tensor_file(&run.join(WEIGHTS_FILE), &tensors, &meta)?;
     Ok(())
 }
