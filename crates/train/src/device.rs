@@ -83,6 +83,16 @@ impl TrainDevice {
             };
             anyhow::anyhow!("device {self} cannot start: {why}{hint}")
         })?;
+        if self.is_gpu() && !has_float_atomic_add(&device) {
+            bail!(
+                "device {self} cannot train: its adapter{} has no f32 atomic add, which the \
+                 GPU march's backward needs (on Vulkan: shaderBufferFloat32AtomicAdd of \
+                 VK_EXT_shader_atomic_float, which Mesa's lavapipe has; wgpu's OpenGL \
+                 fallback has none: install the GPU's Vulkan driver, or train with \
+                 --device cpu)",
+                adapter(&device).map_or(String::new(), |n| format!(" {n:?}"))
+            );
+        }
         Ok(device)
     }
 }
@@ -113,23 +123,99 @@ fn open_cuda(n: usize) -> Result<Device> {
     )
 }
 
-/// Runs `1 + 2` on `device` and reads it back; a backend that cannot start
-/// panics inside burn, and the panic's message is the reason returned.
+/// Runs `1 + 2` and a small convolution (the kernels a step leans on) on
+/// `device` and reads them back; a backend that cannot start panics inside
+/// burn or fails the read, and that message (its first line) is the reason
+/// returned, after the adapter's name where the backend gives one. (wgpu
+/// can fall back to an OpenGL adapter where no Vulkan driver is installed,
+/// on which a sum runs but burn's convolutions do not.)
 fn probe(device: &Device) -> std::result::Result<(), String> {
     let device = device.clone();
-    let run = move || {
-        let t = Tensor::<1>::from_floats([1.0f32, 2.0], &device);
-        t.sum().into_scalar::<f32>()
+    let run = {
+        let device = device.clone();
+        move || -> std::result::Result<(), String> {
+            let t = Tensor::<1>::from_floats([1.0f32, 2.0], &device);
+            let v = t.sum().into_scalar::<f32>();
+            if (v - 3.0).abs() > 1e-6 {
+                return Err(format!("a test sum gave {v}, expected 3"));
+            }
+            let x = Tensor::<4>::ones([1, 2, 5, 5], &device);
+            let w = Tensor::<4>::ones([3, 2, 3, 3], &device);
+            let y = burn::tensor::module::conv2d(
+                x,
+                w,
+                None,
+                burn::tensor::ops::ConvOptions::new([1, 1], [1, 1], [1, 1], 1),
+            );
+            let got = y
+                .sum()
+                .try_into_data()
+                .map_err(|e| format!("a test convolution failed: {e}"))?
+                .try_to_vec::<f32>()
+                .map_err(|e| format!("a test convolution's result: {e:?}"))?;
+            // Per output channel: 9 taps x 2 channels inside, fewer at the
+            // border: 2 x (9 x 9 + 12 x 6 + 4 x 4) = 338.
+            let want = 3.0 * 338.0;
+            if (got[0] - want).abs() > 1e-3 {
+                return Err(format!(
+                    "a test convolution gave {}, expected {want}",
+                    got[0]
+                ));
+            }
+            Ok(())
+        }
     };
-    match std::panic::catch_unwind(run) {
-        Ok(v) if (v - 3.0).abs() < 1e-6 => Ok(()),
-        Ok(v) => Err(format!("a test sum gave {v}, expected 3")),
+    let result = match std::panic::catch_unwind(run) {
+        Ok(r) => r,
         Err(p) => Err(p
             .downcast_ref::<String>()
             .cloned()
             .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
             .unwrap_or_else(|| "the backend panicked".into())),
+    };
+    result.map_err(|why| {
+        let first = why.lines().next().unwrap_or_default().to_string();
+        match adapter(&device) {
+            Some(name) => format!("on adapter {name:?}: {first}"),
+            None => first,
+        }
+    })
+}
+
+/// True when `device` has a native `f32` atomic add, the GPU march's
+/// gradient accumulation (also true of the CPU, which needs none).
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+pub fn has_float_atomic_add(device: &Device) -> bool {
+    use cubecl::features::AtomicUsage;
+    use cubecl::ir::{ElemType, FloatKind, Type};
+    match device.clone().inner().as_dispatch() {
+        burn::backend::DispatchDevice::Cube(d) => d
+            .client()
+            .properties()
+            .atomic_type_usage(Type::atomic(ElemType::Float(FloatKind::F32)))
+            .contains(AtomicUsage::Add),
+        _ => true,
     }
+}
+
+/// True: a build without GPU backends opens only the CPU.
+#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
+pub fn has_float_atomic_add(_: &Device) -> bool {
+    true
+}
+
+/// The adapter's name where the backend reports one (it opens the device:
+/// called only once a probe has run on it).
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+fn adapter(device: &Device) -> Option<String> {
+    std::panic::catch_unwind(|| device.identity().map(|i| i.name))
+        .ok()
+        .flatten()
+}
+
+#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
+fn adapter(_: &Device) -> Option<String> {
+    None
 }
 
 #[cfg(test)]

@@ -561,6 +561,19 @@ fn run() -> anyhow::Result<i32> {
 }
 
 fn main() {
+    // burn puts an optimizer checkpoint's state on its default device (the
+    // first GPU backend compiled in) until the next step moves it to the
+    // parameters' device; pinned to the host, a CPU run of a GPU build
+    // never opens a GPU, nor fails where none exists. Every other tensor
+    // names its device.
+    if std::env::var_os("BURN_DEVICE").is_none() {
+        // SAFETY: the first thing the program does, before any other thread
+        // exists or any library reads the environment.
+        #[allow(unsafe_code, reason = "set_var before any thread exists")]
+        unsafe {
+            std::env::set_var("BURN_DEVICE", "flex")
+        };
+    }
     match run() {
         Ok(code) => std::process::exit(code),
         Err(e) => {

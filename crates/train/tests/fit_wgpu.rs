@@ -114,3 +114,55 @@ fn a_wgpu_fit_starts_as_the_cpu_fit_learns_and_resumes_on_the_cpu() {
         ])
     );
 }
+
+/// A CPU run of a wgpu build opens no GPU, resuming included (burn puts an
+/// optimizer checkpoint's state on its default device, the first GPU backend
+/// compiled in, unless the program pins it to the host): Vulkan's loader,
+/// asked to log, says nothing.
+#[test]
+fn a_cpu_run_of_a_wgpu_build_opens_no_gpu() {
+    let data = make_dataset(&tmp("wgpu-cpu-data"), 3, 4, false);
+    let run = tmp("wgpu-cpu-run");
+    fit(&data, &run, 2, &["--warmup", "0", "--preview-every", "0"]);
+    let out = common::bin()
+        .env("VK_LOADER_DEBUG", "all")
+        .env_remove("BURN_DEVICE")
+        .args(common::fit_args(&data, &run, "3"))
+        .args(["--warmup", "0", "--resume"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains("Vulkan Loader"),
+        "the CPU resume opened Vulkan: {}",
+        &stderr[..stderr.len().min(2000)]
+    );
+}
+
+/// Without a Vulkan driver wgpu finds no adapter, or falls back to OpenGL,
+/// which has no `f32` atomic add: either way the device is refused before a
+/// run folder is written, with the reason, and nothing panics.
+#[test]
+fn a_wgpu_device_without_vulkan_is_refused_with_the_reason() {
+    let data = make_dataset(&tmp("wgpu-novk-data"), 2, 4, false);
+    let run = tmp("wgpu-novk-run");
+    let out = common::bin()
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .args(common::fit_args(&data, &run, "1"))
+        .args(["--device", "wgpu"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("device wgpu cannot start") || stderr.contains("device wgpu cannot train"),
+        "{stderr}"
+    );
+    if stderr.contains("cannot train") {
+        assert!(stderr.contains("no f32 atomic add"), "{stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!run.exists(), "a run folder was written");
+}

@@ -205,14 +205,14 @@ pub fn tree_level_kernel(scene: &mut Tensor<f32>, first: u32) {
 /// and `g_prim` (15 per primitive: position, rotation row-major, scale)
 /// through `A`.
 #[cube(launch)]
-pub fn march_kernel<A: GradAdd>(
+pub fn march_kernel(
     rays: &mut Tensor<f32>,
     scene: &Tensor<f32>,
     voxels: &Tensor<f32>,
     out: &mut Tensor<f32>,
     stats: &mut Tensor<f32>,
-    g_vox: &mut Tensor<Atomic<A::Word>>,
-    g_prim: &mut Tensor<Atomic<A::Word>>,
+    g_vox: &mut Tensor<Atomic<f32>>,
+    g_prim: &mut Tensor<Atomic<f32>>,
     n_rays: u32,
     n_leaves: u32,
     grid: u32,
@@ -509,10 +509,10 @@ pub fn march_kernel<A: GradAdd>(
                                         for cc in 0..8usize {
                                             let off = offs[cc] as usize;
                                             let w = wts[cc];
-                                            A::add(&mut g_vox[off], ar * w);
-                                            A::add(&mut g_vox[off + 1], ag * w);
-                                            A::add(&mut g_vox[off + 2], ab * w);
-                                            A::add(&mut g_vox[off + 3], aa * w);
+                                            add_grad(&mut g_vox[off], ar * w);
+                                            add_grad(&mut g_vox[off + 1], ag * w);
+                                            add_grad(&mut g_vox[off + 2], ab * w);
+                                            add_grad(&mut g_vox[off + 3], aa * w);
                                         }
                                         // d lookup / d y: M / 2 inside the clamp range.
                                         let k0 = if f0 > 0.0 && f0 < hi { half } else { 0.0f32 };
@@ -550,27 +550,30 @@ pub fn march_kernel<A: GradAdd>(
                                         let gu1 = scene[o + 25] * gy1;
                                         let gu2 = scene[o + 26] * gy2;
                                         let g = p * 15;
-                                        A::add(&mut g_prim[g], -((r0 * gu0 + r1 * gu1) + r2 * gu2));
-                                        A::add(
+                                        add_grad(
+                                            &mut g_prim[g],
+                                            -((r0 * gu0 + r1 * gu1) + r2 * gu2),
+                                        );
+                                        add_grad(
                                             &mut g_prim[g + 1],
                                             -((r3 * gu0 + r4 * gu1) + r5 * gu2),
                                         );
-                                        A::add(
+                                        add_grad(
                                             &mut g_prim[g + 2],
                                             -((r6 * gu0 + r7 * gu1) + r8 * gu2),
                                         );
-                                        A::add(&mut g_prim[g + 3], qx * gu0);
-                                        A::add(&mut g_prim[g + 4], qx * gu1);
-                                        A::add(&mut g_prim[g + 5], qx * gu2);
-                                        A::add(&mut g_prim[g + 6], qy * gu0);
-                                        A::add(&mut g_prim[g + 7], qy * gu1);
-                                        A::add(&mut g_prim[g + 8], qy * gu2);
-                                        A::add(&mut g_prim[g + 9], qz * gu0);
-                                        A::add(&mut g_prim[g + 10], qz * gu1);
-                                        A::add(&mut g_prim[g + 11], qz * gu2);
-                                        A::add(&mut g_prim[g + 12], gy0 * u0);
-                                        A::add(&mut g_prim[g + 13], gy1 * u1);
-                                        A::add(&mut g_prim[g + 14], gy2 * u2);
+                                        add_grad(&mut g_prim[g + 3], qx * gu0);
+                                        add_grad(&mut g_prim[g + 4], qx * gu1);
+                                        add_grad(&mut g_prim[g + 5], qx * gu2);
+                                        add_grad(&mut g_prim[g + 6], qy * gu0);
+                                        add_grad(&mut g_prim[g + 7], qy * gu1);
+                                        add_grad(&mut g_prim[g + 8], qy * gu2);
+                                        add_grad(&mut g_prim[g + 9], qz * gu0);
+                                        add_grad(&mut g_prim[g + 10], qz * gu1);
+                                        add_grad(&mut g_prim[g + 11], qz * gu2);
+                                        add_grad(&mut g_prim[g + 12], gy0 * u0);
+                                        add_grad(&mut g_prim[g + 13], gy1 * u1);
+                                        add_grad(&mut g_prim[g + 14], gy2 * u2);
                                     }
                                 }
                             }
@@ -614,51 +617,12 @@ pub fn march_kernel<A: GradAdd>(
     }
 }
 
-/// How the backward pass adds a gradient into a buffer shared by all rays.
+/// Adds `v` to a gradient shared by all rays: the device's own `f32`
+/// atomic add (CUDA; Vulkan with `shaderBufferFloat32AtomicAdd`, which
+/// `TrainDevice::open` requires).
 #[cube]
-pub trait GradAdd: Send + Sync + 'static {
-    /// The buffer's element: `f32` or its bits in a `u32`.
-    type Word: Numeric;
-    /// Adds `v` to `slot` atomically.
-    fn add(slot: &mut Atomic<Self::Word>, v: f32);
-}
-
-/// The device's own `f32` atomic add (CUDA; Vulkan with
-/// `shaderBufferFloat32AtomicAdd`).
-#[derive(CubeType)]
-pub struct NativeAdd;
-
-#[cube]
-impl GradAdd for NativeAdd {
-    type Word = f32;
-
-    fn add(slot: &mut Atomic<f32>, v: f32) {
-        if v != 0.0 {
-            slot.fetch_add(v);
-        }
-    }
-}
-
-/// A compare-and-swap loop on the `f32`'s bits, for devices without an
-/// atomic float add.
-#[derive(CubeType)]
-pub struct CasAdd;
-
-#[cube]
-impl GradAdd for CasAdd {
-    type Word = u32;
-
-    fn add(slot: &mut Atomic<u32>, v: f32) {
-        if v != 0.0 {
-            let mut old = slot.load();
-            loop {
-                let prev = old;
-                let new = (f32::from_bits(old) + v).to_bits();
-                old = slot.compare_exchange_weak(old, new);
-                if prev == old {
-                    break;
-                }
-            }
-        }
+fn add_grad(slot: &mut Atomic<f32>, v: f32) {
+    if v != 0.0 {
+        slot.fetch_add(v);
     }
 }

@@ -11,18 +11,16 @@
 
 use burn::backend::TensorMetadata;
 use burn::backend::ops::FloatTensorOps;
-use burn::tensor::{DType, FloatDType, Shape, TensorData};
+use burn::tensor::{FloatDType, Shape, TensorData};
 use burn_cubecl::CubeBackend;
 use burn_cubecl::kernel::into_contiguous;
 use burn_cubecl::tensor::CubeTensor;
-use cubecl::features::AtomicUsage;
-use cubecl::ir::{ElemType, FloatKind, Type};
 use cubecl::{CubeCount, CubeDim, calculate_cube_count_elemwise};
 use travatar_core::raymarch::camera::cube_bounds;
 
 use super::kernel::{
-    CasAdd, GradAdd, NODE_FLOATS, NativeAdd, PRIM_FLOATS, RAY_FLOATS, STAT_FLOATS, march_kernel,
-    prepare_kernel, tree_level_kernel,
+    NODE_FLOATS, PRIM_FLOATS, RAY_FLOATS, STAT_FLOATS, march_kernel, prepare_kernel,
+    tree_level_kernel,
 };
 use crate::render::march::MarchScene;
 
@@ -86,24 +84,6 @@ fn zeros(shape: Vec<usize>, like: &CubeTensor) -> CubeTensor {
     CubeBackend::float_zeros(Shape::from(shape), &like.device, FloatDType::F32)
 }
 
-/// The same buffer seen as `u32` words (the CAS atomic's element).
-fn as_words(t: &CubeTensor) -> CubeTensor {
-    CubeTensor::new_contiguous(
-        t.client.clone(),
-        t.device.clone(),
-        t.shape(),
-        t.handle.clone(),
-        DType::U32,
-    )
-}
-
-fn native_float_add(client: &cubecl::client::Client) -> bool {
-    client
-        .properties()
-        .atomic_type_usage(Type::atomic(ElemType::Float(FloatKind::F32)))
-        .contains(AtomicUsage::Add)
-}
-
 /// The buffers of one [`march_kernel`] launch.
 struct MarchBuffers<'a> {
     rays: &'a CubeTensor,
@@ -115,7 +95,8 @@ struct MarchBuffers<'a> {
     g_prim: &'a CubeTensor,
 }
 
-fn launch_march<A: GradAdd>(
+#[allow(clippy::too_many_arguments, reason = "the kernel's own arguments")]
+fn launch_march(
     b: &MarchBuffers,
     r: usize,
     n_leaves: usize,
@@ -126,7 +107,7 @@ fn launch_march<A: GradAdd>(
 ) {
     let client = b.rays.client.clone();
     let (count, dim) = elementwise(&client, r);
-    march_kernel::launch::<A>(
+    march_kernel::launch(
         &client,
         count,
         dim,
@@ -236,7 +217,7 @@ pub fn forward(
             g_vox: &dummy,
             g_prim: &dummy,
         };
-        launch_march::<NativeAdd>(&buffers, r, n_leaves, grid, scene, cap, false);
+        launch_march(&buffers, r, n_leaves, grid, scene, cap, false);
     }
     GpuForward {
         out,
@@ -258,7 +239,6 @@ pub fn forward(
 /// voxels (the voxels' shape).
 pub fn backward(state: &GpuMarchState, grad: CubeTensor, scene: &MarchScene) -> [CubeTensor; 4] {
     let grad = into_contiguous(grad);
-    let client = grad.client.clone();
     let n = state.n_prim;
     let r = scene.rays.len();
     let g_vox = zeros(state.voxels.shape().to_vec(), &grad);
@@ -269,30 +249,16 @@ pub fn backward(state: &GpuMarchState, grad: CubeTensor, scene: &MarchScene) -> 
         let rays = into_contiguous(rays);
         let dummy = zeros(vec![1], &grad);
         let (l, g) = (state.n_leaves, state.grid);
-        if native_float_add(&client) {
-            let buffers = MarchBuffers {
-                rays: &rays,
-                scene: &state.scene,
-                voxels: &state.voxels,
-                out: &dummy,
-                stats: &dummy,
-                g_vox: &g_vox,
-                g_prim: &g_prim,
-            };
-            launch_march::<NativeAdd>(&buffers, r, l, g, scene, state.cap, true);
-        } else {
-            let (gv, gp) = (as_words(&g_vox), as_words(&g_prim));
-            let buffers = MarchBuffers {
-                rays: &rays,
-                scene: &state.scene,
-                voxels: &state.voxels,
-                out: &dummy,
-                stats: &dummy,
-                g_vox: &gv,
-                g_prim: &gp,
-            };
-            launch_march::<CasAdd>(&buffers, r, l, g, scene, state.cap, true);
-        }
+        let buffers = MarchBuffers {
+            rays: &rays,
+            scene: &state.scene,
+            voxels: &state.voxels,
+            out: &dummy,
+            stats: &dummy,
+            g_vox: &g_vox,
+            g_prim: &g_prim,
+        };
+        launch_march(&buffers, r, l, g, scene, state.cap, true);
     }
     let slice = |t: &CubeTensor, a: usize, b: usize| {
         CubeBackend::float_slice(t.clone(), &[(0..n).into(), (a..b).into()])
