@@ -19,7 +19,7 @@ use travatar_capture::synth::capture::{Options, synthesise};
 use travatar_capture::synth::preset::{Preset, SynthConfig, default_env_dir};
 use travatar_train::device::TrainDevice;
 use travatar_train::export::run::{ExportOptions, export_run};
-use travatar_train::expression::{ExpressionOptions, fit_expression};
+use travatar_train::expression::{ExpressionOptions, ExpressionSource, fit_expression};
 use travatar_train::model::ViewFrame;
 use travatar_train::run::{L1Rays, ScheduleKind};
 use travatar_train::train::{FitOptions, Variant, fit};
@@ -72,6 +72,9 @@ fn package() -> (PathBuf, PathBuf) {
     fit_expression(&ExpressionOptions {
         run: run.clone(),
         data: data.clone(),
+        source: ExpressionSource::Blendshapes,
+        camera: None,
+        neutral_frames: 30,
         hidden: 32,
         steps: 20,
         lr: 1e-3,
