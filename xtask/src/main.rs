@@ -4,8 +4,9 @@
 //!   installs what is missing where it can (Debian packages as root; the ONNX
 //!   Runtime library from PyPI's `onnxruntime` wheel into `target/onnxruntime/`),
 //!   says exactly what to install where it cannot, then runs the whole suite
-//!   (`cargo test --workspace ARGS...`), the plugin's unit tests with the
-//!   `webcam` feature (`cargo test -p travatar --features webcam --lib`), then
+//!   (`cargo test --workspace ARGS...`), the feature jobs of `setup.rs` (the
+//!   plugin's unit tests with the `webcam` feature, the trainer's wgpu tests
+//!   on lavapipe, a type-check of the trainer's `cuda` feature), then
 //!   the windowed check
 //!   (`windowed.rs`: the puppet example in a window under Xvfb, its
 //!   screenshot showing the avatar).
