@@ -340,18 +340,9 @@ fn run() -> anyhow::Result<i32> {
             })?;
             let patch = match patch {
                 Some(p) => p,
-                None => {
-                    let ds = travatar_core::dataset::Dataset::open(&data)?;
-                    let (w, h) = ds
-                        .rig()
-                        .cameras
-                        .iter()
-                        .map(|c| (c.width as usize, c.height as usize))
-                        .fold((usize::MAX, usize::MAX), |a, b| {
-                            (a.0.min(b.0), a.1.min(b.1))
-                        });
-                    travatar_train::train::objective::default_patch(w, h)
-                }
+                None => travatar_train::train::objective::default_patch_of(
+                    &travatar_core::dataset::Dataset::open(&data)?,
+                ),
             };
             let opts = FitOptions {
                 data,

@@ -52,13 +52,14 @@ pub struct TrackerReading {
 /// The 8-bit sRGB frame a camera would give of `img`: the 99.5th percentile
 /// of its values to white (a grey image to three equal channels).
 pub fn camera_frame(img: &LinearImage) -> Result<Frame> {
-    let mut sorted: Vec<f32> = img.data.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f32::total_cmp);
-    let white = sorted
-        .get(((sorted.len() as f64 * 0.995) as usize).min(sorted.len().saturating_sub(1)))
-        .copied()
-        .unwrap_or(1.0)
-        .max(1e-6);
+    let mut values: Vec<f32> = img.data.iter().copied().filter(|v| v.is_finite()).collect();
+    let white = if values.is_empty() {
+        1.0
+    } else {
+        let k = ((values.len() as f64 * 0.995) as usize).min(values.len() - 1);
+        *values.select_nth_unstable_by(k, f32::total_cmp).1
+    }
+    .max(1e-6);
     let byte = |v: f32| (linear_to_srgb(v / white) * 255.0).round() as u8;
     let rgb = match img.channels {
         1 => img.data.iter().flat_map(|&v| [byte(v); 3]).collect(),

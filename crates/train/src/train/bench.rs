@@ -19,7 +19,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
 
-use super::objective::default_patch;
+use super::objective::default_patch_of;
 use super::{FitOptions, Variant, fit};
 use crate::device::TrainDevice;
 use crate::model::ViewFrame;
@@ -81,14 +81,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
     }
     let ds = travatar_core::dataset::Dataset::open(&opts.data)
         .with_context(|| format!("opening the dataset {}", opts.data.display()))?;
-    let (w, h) = ds
-        .rig()
-        .cameras
-        .iter()
-        .map(|c| (c.width as usize, c.height as usize))
-        .fold((usize::MAX, usize::MAX), |a, b| {
-            (a.0.min(b.0), a.1.min(b.1))
-        });
+    let patch = default_patch_of(&ds);
     let out = std::env::temp_dir().join(format!(
         "travatar-bench-{}-{}-{}",
         std::process::id(),
@@ -121,7 +114,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             plot_every: 0,
             progress: false,
             vgg: None,
-            patch: default_patch(w, h),
+            patch,
             skip_non_finite: false,
             stop: Arc::new(AtomicBool::new(false)),
             device: opts.device,

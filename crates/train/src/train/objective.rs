@@ -79,6 +79,20 @@ pub fn default_patch(w: usize, h: usize) -> usize {
     p
 }
 
+/// [`default_patch`] for the smallest camera of `ds` (each side the
+/// smallest over the rig).
+pub fn default_patch_of(ds: &Dataset) -> usize {
+    let (w, h) = ds
+        .rig()
+        .cameras
+        .iter()
+        .map(|c| (c.width as usize, c.height as usize))
+        .fold((usize::MAX, usize::MAX), |a, b| {
+            (a.0.min(b.0), a.1.min(b.1))
+        });
+    default_patch(w, h)
+}
+
 /// The loss of a run; see the module docs.
 pub struct Objective {
     ds_frames: Vec<(u64, Vec<f32>)>,
