@@ -43,6 +43,7 @@ fn main() -> anyhow::Result<()> {
             positions,
             normals,
             transport,
+            closure: stage.closure(&weights),
         };
 
         let light = white(&vec![0.05; stage.emitters.len()]);

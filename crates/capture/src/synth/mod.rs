@@ -14,6 +14,7 @@
 //! - [`head`]: the procedural bust (closed mesh with UVs) and its landmarks;
 //! - [`blendshapes`]: ARKit-named blendshapes as local displacement fields;
 //! - [`texture`]: albedo, specular and shininess painted in space;
+//! - [`eyelid`]: lids that slide over the painted eyes as they blink;
 //! - [`performance`]: the protocol (segments, speech, freestyle), head motion
 //!   and held-out expressions;
 //! - [`lights`], [`shadow`], [`transport`]: emitters, per-light shadow maps
@@ -36,6 +37,7 @@ pub mod blendshapes;
 pub mod bvh;
 pub mod camera;
 pub mod capture;
+pub mod eyelid;
 pub mod head;
 pub mod lights;
 pub mod noise;

@@ -6,7 +6,7 @@
 //! captured image is `fg + (1 - alpha) * background`.
 
 use super::camera::View;
-use super::texture::Textures;
+use super::texture::{Closure, Textures};
 use glam::{Vec2, Vec3};
 
 /// A rendered foreground at output size.
@@ -44,6 +44,8 @@ pub struct Surface<'a> {
     pub offset: usize,
     /// Reflectance maps.
     pub textures: &'a Textures,
+    /// How far the lids are closed over the painted eyes.
+    pub closure: Closure,
 }
 
 const NONE: u32 = u32::MAX;
@@ -134,7 +136,7 @@ pub fn rasterise(view: &View, surface: &Surface, ss: usize) -> Foreground {
             let l = l.map(|v| v * s);
             let [i0, i1, i2] = tri.map(|i| i as usize);
             let uv = surface.uvs[i0] * l[0] + surface.uvs[i1] * l[1] + surface.uvs[i2] * l[2];
-            let (albedo, ks) = surface.textures.sample(uv);
+            let (albedo, ks) = surface.textures.sample(uv, surface.closure);
             let (d0, d1, d2) = (
                 surface.diffuse[i0],
                 surface.diffuse[i1],

@@ -12,7 +12,7 @@ use super::lights::Emitters;
 use super::performance::Pose;
 use super::preset::SynthConfig;
 use super::raster::{Foreground, Surface, rasterise};
-use super::texture::{Textures, material};
+use super::texture::{Closure, Textures, material};
 use super::transport::Transport;
 use super::wall::WallBasis;
 use anyhow::{Result, bail};
@@ -34,6 +34,9 @@ pub struct Posed {
     pub normals: Vec<Vec3>,
     /// Visible irradiance of every light at every vertex.
     pub transport: Transport,
+    /// How far the lids are closed over the painted eyes: the pose's
+    /// `eyeBlinkLeft` and `eyeBlinkRight` weights.
+    pub closure: Closure,
 }
 
 /// One exposure of every camera: the picture and the empty stage.
@@ -67,6 +70,9 @@ pub struct Stage {
     pub shininess: Vec<f32>,
     /// Albedo and specular maps.
     pub textures: Textures,
+    /// The template's `eyeBlinkLeft` and `eyeBlinkRight` blendshapes, by
+    /// index, which close the eyelids ([`Posed::closure`]).
+    pub blinks: [usize; 2],
     /// The lights.
     pub emitters: Emitters,
     /// Per camera, the wall's per-light basis.
@@ -112,6 +118,12 @@ impl Stage {
             .map(|&p| material(p, seed).shininess)
             .collect();
         let textures = Textures::paint(config.texture_size, seed);
+        let blinks = ["eyeBlinkLeft", "eyeBlinkRight"].map(|name| {
+            blendshapes::NAMES
+                .iter()
+                .position(|n| *n == name)
+                .expect("the procedural blendshapes blink")
+        });
         let emitters = Emitters::new(&rig);
         let walls = views
             .iter()
@@ -125,6 +137,7 @@ impl Stage {
             weld: bust.weld,
             shininess,
             textures,
+            blinks,
             emitters,
             walls,
             supersample: config.supersample.max(1),
@@ -142,6 +155,11 @@ impl Stage {
         local.into_iter().map(|p| pose.apply(p)).collect()
     }
 
+    /// How far blendshape `weights` close the eyelids, `[left, right]`.
+    pub fn closure(&self, weights: &[f32]) -> Closure {
+        self.blinks.map(|k| weights[k].clamp(0.0, 1.0))
+    }
+
     /// The subject in an expression and pose, with its light transport.
     pub fn pose(&self, weights: &[f32], pose: &Pose) -> Posed {
         let positions = self.positions(weights, pose);
@@ -157,6 +175,7 @@ impl Stage {
             positions,
             normals,
             transport,
+            closure: self.closure(weights),
         }
     }
 
@@ -181,6 +200,7 @@ impl Stage {
                     stride: rad.n_views,
                     offset: k,
                     textures: &self.textures,
+                    closure: posed.closure,
                 };
                 rasterise(&self.views[k], &surface, self.supersample)
             })

@@ -8,11 +8,17 @@
 //! a network has to learn. The seed changes the noise (the subject's
 //! "identity" at the level of skin detail); the layout is fixed.
 
+use super::eyelid::{LidTexel, Opening};
 use super::head::{self, landmarks};
 use super::noise::{bump, bump3, cellular, fbm, smoothstep};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use travatar_core::dataset::regions::Region;
+
+/// Specular albedo of the eyes' paint. The bust's specular light is shaded
+/// per vertex and the eye spans few of them, so a glossier eye (0.25 before)
+/// went white under bright environment light, its iris washed out.
+const EYE_SPECULAR: f32 = 0.06;
 
 /// Reflectance at one surface point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -55,6 +61,16 @@ fn hairline(alpha: f32) -> f32 {
 
 /// The material at rest point `p` (mm) for `seed`.
 pub fn material(p: Vec3, seed: u32) -> Material {
+    paint(p, seed, true)
+}
+
+/// The material at `p` with the eyes shut: the lid's skin where the eyes
+/// are painted, the same as [`material`] elsewhere.
+pub fn lid_material(p: Vec3, seed: u32) -> Material {
+    paint(p, seed, false)
+}
+
+fn paint(p: Vec3, seed: u32, eyes_open: bool) -> Material {
     let q = Vec3::new(p.x.abs(), p.y, p.z); // the left half's frame
     let front = smoothstep(45.0, 65.0, p.z);
     // Skin: base tone, broad and fine variation.
@@ -107,7 +123,6 @@ pub fn material(p: Vec3, seed: u32) -> Material {
         albedo = mix3(albedo, [0.10, 0.03, 0.03], line * front);
     }
     // Brows: an arc of hair above each eye.
-    let e = landmarks::EYE_L;
     let bx = (q.x - 29.0) / 17.0;
     if bx.abs() < 1.0 && front > 0.0 {
         let centre = landmarks::BROW_L.y + 3.0 * (1.0 - bx * bx) - 2.0;
@@ -121,34 +136,30 @@ pub fn material(p: Vec3, seed: u32) -> Material {
         albedo = mix3(albedo, [0.05, 0.033, 0.024], w);
         spec = spec * (1.0 - w) + 0.02 * w;
     }
-    // Eyes: almond opening with sclera, iris, pupil and a lash line.
-    let (ex, ey) = (q.x - e.x, q.y - e.y);
-    let half_w = 12.5;
-    if ex.abs() < half_w && front > 0.0 {
-        let t = ex / half_w;
-        let half_h = 5.8 * (1.0 - t * t).sqrt() * (1.0 - 0.15 * t);
-        let inside = smoothstep(half_h + 0.4, half_h - 0.4, ey.abs() + 0.0);
+    // Eyes: almond opening with sclera, iris, pupil and a lash line (lid
+    // skin instead when `eyes_open` is false: what a closed lid shows).
+    if let Some(o) = Opening::at(p).filter(|_| eyes_open) {
+        let (ex, ey, half_h) = (o.ex, o.ey, o.half_h);
+        let inside = smoothstep(half_h + 0.4, half_h - 0.4, ey.abs());
         feature = feature.max(inside);
-        if inside > 0.0 {
-            let r = (ex * ex + (ey + 0.3) * (ey + 0.3)).sqrt();
-            let sclera = [0.70, 0.64, 0.60];
-            let iris_tone = mix3(
-                [0.16, 0.10, 0.05],
-                [0.30, 0.24, 0.12],
-                fbm(Vec3::new(r, ex.atan2(ey) * 3.0, 0.0), 0.8, 2, seed ^ 0x5555),
-            );
-            let mut c = mix3(sclera, iris_tone, smoothstep(5.6, 5.0, r));
-            c = mix3(c, [0.015, 0.012, 0.01], smoothstep(2.4, 1.9, r));
-            let lash = smoothstep(half_h - 1.2, half_h - 0.2, ey.abs());
-            c = mix3(
-                c,
-                [0.03, 0.02, 0.02],
-                lash * if ey > 0.0 { 0.9 } else { 0.5 },
-            );
-            albedo = mix3(albedo, c, inside);
-            spec = spec * (1.0 - inside) + 0.25 * inside;
-            shininess = shininess * (1.0 - inside) + 90.0 * inside;
-        }
+        let r = (ex * ex + (ey + 0.3) * (ey + 0.3)).sqrt();
+        let sclera = [0.70, 0.64, 0.60];
+        let iris_tone = mix3(
+            [0.16, 0.10, 0.05],
+            [0.30, 0.24, 0.12],
+            fbm(Vec3::new(r, ex.atan2(ey) * 3.0, 0.0), 0.8, 2, seed ^ 0x5555),
+        );
+        let mut c = mix3(sclera, iris_tone, smoothstep(5.6, 5.0, r));
+        c = mix3(c, [0.015, 0.012, 0.01], smoothstep(2.4, 1.9, r));
+        let lash = smoothstep(half_h - 1.2, half_h - 0.2, ey.abs());
+        c = mix3(
+            c,
+            [0.03, 0.02, 0.02],
+            lash * if ey > 0.0 { 0.9 } else { 0.5 },
+        );
+        albedo = mix3(albedo, c, inside);
+        spec = spec * (1.0 - inside) + EYE_SPECULAR * inside;
+        shininess = shininess * (1.0 - inside) + 90.0 * inside;
     }
     // Hair on the cranium.
     let alpha = p.x.atan2(p.z - head::CRANIUM_CENTRE.z);
@@ -193,12 +204,20 @@ pub struct Textures {
     pub specular: Vec<f32>,
     /// [`Region`] label per texel, row major.
     pub region: Vec<u8>,
+    /// Per texel, its index in `lids` (`u32::MAX` outside the eyes).
+    pub lid_of: Vec<u32>,
+    /// The eye openings' texels: how the lids close over them.
+    pub lids: Vec<LidTexel>,
 }
+
+/// How far each eye is closed, `[left, right]` (the subject's `eyeBlink`
+/// weights, 0 open, 1 shut).
+pub type Closure = [f32; 2];
 
 impl Textures {
     /// Paints the maps from [`material`] at the rest surface of every texel.
     pub fn paint(size: usize, seed: u32) -> Textures {
-        let texels: Vec<Material> = (0..size * size)
+        let texels: Vec<(Material, Option<LidTexel>)> = (0..size * size)
             .into_par_iter()
             .map(|k| {
                 let (i, j) = (k % size, k / size);
@@ -206,14 +225,32 @@ impl Textures {
                     (i as f32 + 0.5) / size as f32,
                     (j as f32 + 0.5) / size as f32,
                 );
-                material(head::surface(uv.x, uv.y), seed)
+                let p = head::surface(uv.x, uv.y);
+                let lid = Opening::at(p).map(|o| {
+                    let skin = lid_material(p, seed);
+                    LidTexel::new(&o, skin.albedo, skin.specular)
+                });
+                (material(p, seed), lid)
+            })
+            .collect();
+        let mut lids = Vec::new();
+        let lid_of = texels
+            .iter()
+            .map(|(_, lid)| match lid {
+                Some(l) => {
+                    lids.push(*l);
+                    (lids.len() - 1) as u32
+                }
+                None => u32::MAX,
             })
             .collect();
         Textures {
             size,
-            albedo: texels.iter().map(|m| m.albedo).collect(),
-            specular: texels.iter().map(|m| m.specular).collect(),
-            region: texels.iter().map(|m| m.region as u8).collect(),
+            albedo: texels.iter().map(|(m, _)| m.albedo).collect(),
+            specular: texels.iter().map(|(m, _)| m.specular).collect(),
+            region: texels.iter().map(|(m, _)| m.region as u8).collect(),
+            lid_of,
+            lids,
         }
     }
 
@@ -227,10 +264,23 @@ impl Textures {
         self.region[j * n + i]
     }
 
-    /// Bilinear lookup at `uv`: `u` wraps (the seam), `v` clamps.
-    /// Returns (albedo, specular).
+    /// (albedo, specular) of texel `k` with the eyes closed by `closure`.
     #[inline]
-    pub fn sample(&self, uv: Vec2) -> ([f32; 3], f32) {
+    fn texel(&self, k: usize, closure: Closure) -> ([f32; 3], f32) {
+        let (eye, spec) = (self.albedo[k], self.specular[k]);
+        match self.lid_of[k] {
+            u32::MAX => (eye, spec),
+            l => {
+                let lid = &self.lids[l as usize];
+                lid.shade(closure[lid.side], eye, spec)
+            }
+        }
+    }
+
+    /// Bilinear lookup at `uv` with the eyes closed by `closure`: `u` wraps
+    /// (the seam), `v` clamps. Returns (albedo, specular).
+    #[inline]
+    pub fn sample(&self, uv: Vec2, closure: Closure) -> ([f32; 3], f32) {
         let n = self.size;
         let x = uv.x * n as f32 - 0.5;
         let y = (uv.y * n as f32 - 0.5).clamp(0.0, (n - 1) as f32);
@@ -250,11 +300,11 @@ impl Textures {
         let mut a = [0.0f32; 3];
         let mut s = 0.0;
         for k in 0..4 {
-            let t = &self.albedo[idx[k]];
+            let (t, ks) = self.texel(idx[k], closure);
             a[0] += w[k] * t[0];
             a[1] += w[k] * t[1];
             a[2] += w[k] * t[2];
-            s += w[k] * self.specular[idx[k]];
+            s += w[k] * ks;
         }
         (a, s)
     }
@@ -281,5 +331,41 @@ mod tests {
             "{cheek:?}"
         );
         assert_eq!(cheek.region, Region::Skin);
+    }
+
+    #[test]
+    fn closed_lids_cover_the_pupils_with_skin() {
+        let t = Textures::paint(512, 1);
+        // The texel nearest each pupil's centre.
+        let e = landmarks::EYE_L + Vec3::new(0.0, -0.3, 0.0);
+        for (side, pupil) in [e, Vec3::new(-e.x, e.y, e.z)].into_iter().enumerate() {
+            let uv = (0..t.size * t.size)
+                .map(|k| {
+                    let n = t.size as f32;
+                    Vec2::new(
+                        ((k % t.size) as f32 + 0.5) / n,
+                        ((k / t.size) as f32 + 0.5) / n,
+                    )
+                })
+                .min_by(|a, b| {
+                    let d = |uv: &Vec2| head::surface(uv.x, uv.y).distance(pupil);
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            let open = t.sample(uv, [0.0, 0.0]).0;
+            let mut shut = [0.0; 2];
+            shut[side] = 1.0;
+            let closed = t.sample(uv, shut).0;
+            let other = t.sample(uv, [1.0 - shut[0], 1.0 - shut[1]]).0;
+            assert!(open[0] < 0.05, "side {side}: pupil {open:?}");
+            assert!(
+                closed[0] > 0.3 && closed[0] > closed[2],
+                "side {side}: lid {closed:?}"
+            );
+            assert_eq!(
+                other, open,
+                "side {side}: the other eye's lid moved this one"
+            );
+        }
     }
 }
