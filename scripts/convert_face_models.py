@@ -9,6 +9,9 @@ read, mediapipe itself is never imported:
         BlazeFace short range, input 1x128x128x3   -> face_detection_short_range.onnx
     mediapipe/modules/face_landmark/face_landmark.tflite
         468-point face mesh, input 1x192x192x3      -> face_landmark.onnx
+    mediapipe/modules/iris_landmark/iris_landmark.tflite
+        eye contours (71 points) and iris (5) of one eye, input 1x64x64x3
+                                                    -> iris_landmark.onnx
     mediapipe/modules/face_landmark/face_landmark_with_attention.tflite
         478 points with irises; tried, but it uses MediaPipe's custom TFLite ops
         (Landmarks2TransformMatrix, TransformTensorBilinear, TransformLandmarks)
@@ -36,7 +39,12 @@ resized to 128x128 in [-1, 1]; the landmark input is the MediaPipe crop around
 the face found by the detector (rotated by the eye line, 1.5x, 192x192, [0, 1]),
 so the check also exercises the anchor decoding and ROI maths that
 assets/face/README.md describes (asserted: one face with score > 0.5, the
-subject's right eye left of its left eye, face flag > 0.5). Exit status 1 if a
+subject's right eye left of its left eye, face flag > 0.5). The iris model's
+inputs are the two eye crops MediaPipe's IrisLandmarkLandmarksToRoi makes from
+those landmarks (centred between the eye's corners, turned along them, 2.3x
+the corners' longer axis-aligned extent, 64x64, [0, 1], the subject's left eye
+mirrored; asserted: each eye's contour lies inside its crop with its corners
+at the two ends). Exit status 1 if a
 required model fails to convert or verify.
 
 Setup (a virtual environment outside the repository):
@@ -94,6 +102,12 @@ MODELS = [
         "face_landmark",
         "mediapipe/modules/face_landmark/face_landmark.tflite",
         "1055cb9d4a9ca8b8c688902a3a5194311138ba256bcc94e336d8373a5f30c814",
+        True,
+    ),
+    (
+        "iris_landmark",
+        "mediapipe/modules/iris_landmark/iris_landmark.tflite",
+        "d1744d2a09c25f501d39eba4faff47e53ecca8852c5ce19bce8eeac39357521f",
         True,
     ),
     (
@@ -491,6 +505,7 @@ def convert(tflite_bytes, name, tflite_sha):
 
 DET_SIZE = 128
 LM_SIZE = 192
+IRIS_SIZE = 64
 
 
 def ssd_anchors():
@@ -725,6 +740,7 @@ def verify_landmarks(runners, faces, rtol, n_random):
         ok &= good
         flags.append((f"random{k}", None, float(ref["conv2d_31"].reshape(())), None))
     print_results(results)
+    crops = {}
     for label, roi, flag, lm in flags:
         p = 1 / (1 + math.exp(-flag))
         extra = ""
@@ -737,6 +753,66 @@ def verify_landmarks(runners, faces, rtol, n_random):
             if not lm[33, 0] < lm[263, 0]:
                 raise AssertionError(f"{label}: landmark 33 (right eye) not left of 263")
         print(f"  {label}: face flag logit {flag:.3f} (sigmoid {p:.3f}){extra}")
+        if roi is not None:
+            crops[label] = (faces[label][0], landmarks_to_image(lm, roi, faces[label][0]))
+    return ok, crops
+
+
+def landmarks_to_image(lm, roi, img):
+    """Landmark model output (crop pixels of `roi`) -> image pixels (x, y)."""
+    ih, iw = img.shape[:2]
+    cx, cy, w, h, rot = roi
+    u = lm[:, 0] / LM_SIZE - 0.5
+    v = lm[:, 1] / LM_SIZE - 0.5
+    c, s = math.cos(rot), math.sin(rot)
+    return np.stack([cx * iw + c * u * w * iw - s * v * h * ih,
+                     cy * ih + s * u * w * iw + c * v * h * ih], axis=1)
+
+
+# The eye corners MediaPipe's iris graph crops each eye between; the model
+# knows the subject's right eye (image left), so the left one is mirrored.
+IRIS_EYES = [("right_eye", 33, 133, False), ("left_eye", 362, 263, True)]
+
+
+def iris_roi(pts, start, end):
+    """IrisLandmarkLandmarksToRoi: (cx, cy, side, rotation), image pixels."""
+    (x0, y0), (x1, y1) = pts[start], pts[end]
+    side = 2.3 * max(abs(x1 - x0), abs(y1 - y0))
+    return (x0 + x1) / 2, (y0 + y1) / 2, side, math.atan2(y1 - y0, x1 - x0)
+
+
+def iris_input(img, roi, flip):
+    cx, cy, side, rot = roi
+    t = sample_rect(img, cx, cy, side, side, rot, IRIS_SIZE, IRIS_SIZE)
+    if flip:
+        t = t[:, ::-1]
+    return (t / 255.0).astype(np.float32)[None]
+
+
+def verify_iris(runners, crops, rtol, n_random):
+    results, ok, shapes = [], True, []
+    if not crops:
+        raise AssertionError("the landmark model is needed to make the iris model's eye crops")
+    for label, (img, pts) in crops.items():
+        for eye, start, end, flip in IRIS_EYES:
+            x = iris_input(img, iris_roi(pts, start, end), flip)
+            good, ref = compare(runners, x, f"{label}_{eye}", rtol, results)
+            ok &= good
+            shapes.append((f"{label}_{eye}", ref["output_eyes_contours_and_brows"].reshape(71, 3)))
+    rng = np.random.default_rng(2)
+    for k in range(n_random):
+        x = rng.uniform(0, 1, (1, IRIS_SIZE, IRIS_SIZE, 3)).astype(np.float32)
+        good, _ = compare(runners, x, f"random{k}", rtol, results)
+        ok &= good
+    print_results(results)
+    for label, c in shapes:
+        eye = c[:16]
+        print(f"  {label}: contour x [{eye[:, 0].min():.1f}, {eye[:, 0].max():.1f}] "
+              f"y [{eye[:, 1].min():.1f}, {eye[:, 1].max():.1f}] of {IRIS_SIZE}")
+        if not (eye[:, :2].min() > 0 and eye[:, :2].max() < IRIS_SIZE):
+            raise AssertionError(f"{label}: the eye contour leaves its crop")
+        if not (eye[0, 0] <= eye[:, 0].min() + 1 and eye[8, 0] >= eye[:, 0].max() - 1):
+            raise AssertionError(f"{label}: contour points 0 and 8 are not the eye's corners")
     return ok
 
 
@@ -891,6 +967,7 @@ def main():
         files = {"LICENSE": zf.read(LICENSE_MEMBER)}
         failed = []
         det_faces = None
+        eye_crops = None
         for name, member, want_sha, required in MODELS:
             print(f"\n== {name} ({member})")
             data = zf.read(member)
@@ -918,7 +995,9 @@ def main():
             if name == "face_detection_short_range":
                 ok, det_faces = verify_detector(runners, args.rtol, args.random)
             elif name == "face_landmark":
-                ok = verify_landmarks(runners, det_faces, args.rtol, args.random)
+                ok, eye_crops = verify_landmarks(runners, det_faces, args.rtol, args.random)
+            elif name == "iris_landmark":
+                ok = verify_iris(runners, eye_crops, args.rtol, args.random)
             else:
                 ok = all(compare(runners, np.random.default_rng(k).uniform(
                     0, 1, runners.in_detail["shape"]).astype(np.float32), f"random{k}",

@@ -86,6 +86,8 @@ from convert_face_models import ssd_anchors, write_atomic  # noqa: E402
 
 DET_SIZE = 128
 LM_SIZE = 192
+EYE_SIZE = 64
+EYE_ROI_SCALE = 2.3
 NUM_LANDMARKS = 468
 MIN_SCORE = 0.5
 NMS_IOU = 0.3
@@ -232,6 +234,37 @@ def landmarks(lm_sess, img, roi):
     z = raw[:, 2] / LM_SIZE * roi.side
     logit = float(flag.reshape(()))
     return raw, np.concatenate([xy, z[:, None]], 1), logit
+
+
+# The eye model crops each eye between these corners (the first at the crop's
+# left); it knows the subject's right eye, so the left eye's crop is mirrored.
+# RING: the face mesh's landmarks of the eye's opening, in the model's order.
+EYES = [
+    ("right_eye", 33, 133, False,
+     [33, 7, 163, 144, 145, 153, 154, 155, 133, 246, 161, 160, 159, 158, 157, 173]),
+    ("left_eye", 362, 263, True,
+     [263, 249, 390, 373, 374, 380, 381, 382, 362, 466, 388, 387, 386, 385, 384, 398]),
+]
+
+
+def eye_roi(lm, start, end):
+    """MediaPipe's IrisLandmarkLandmarksToRoi in this script's ROI convention."""
+    (x0, y0), (x1, y1) = lm[start, :2], lm[end, :2]
+    side = EYE_ROI_SCALE * max(abs(x1 - x0), abs(y1 - y0))
+    return Roi((x0 + x1) / 2, (y0 + y1) / 2, side, rotation_from(lm[start], lm[end]))
+
+
+def eye_opening(eye_sess, img, roi, mirrored):
+    """The eye model's 16 opening points, image pixels."""
+    x = crop(img, roi, EYE_SIZE, 0.0, 1.0)
+    if mirrored:
+        x = np.ascontiguousarray(x[:, :, ::-1])
+    (contour,) = eye_sess.run(["output_eyes_contours_and_brows"], {"input_1": x})
+    c = contour.reshape(71, 3)[:16].astype(np.float64)
+    u = c[:, 0] / EYE_SIZE
+    if mirrored:
+        u = 1.0 - u
+    return roi.to_image(np.stack([u, c[:, 1] / EYE_SIZE], 1))
 
 
 def tracking_roi(lm):
@@ -438,6 +471,10 @@ detection with the largest box area (`detection_index`), `roi`, `landmarks`
 (angle of landmark 33 -> 263 in the crop, 0 = upright), then the same for the
 tracking ROI made from those landmarks (`tracking_roi`, `tracking_landmarks`,
 `tracking_presence_logit`, `tracking_presence`, `tracking_crop_tilt_degrees`).
+`tracking_eyes` holds, for `right_eye` and `left_eye`, the eye model's crop made
+from the tracking landmarks (`roi`), the face mesh's landmarks of the eye's
+opening in the model's order (`ring`) and the model's 16 points of the opening
+(`opening`, 16 x [x, y], image pixels).
 `tracking_roi_image_bbox` is MediaPipe's own variant of the tracking ROI (bounding
 box in image axes), for comparison only; nothing is run on it. A ROI is `centre`
 [x, y] and `side` in image pixels and `rotation` in radians. Floats have 6
@@ -481,6 +518,14 @@ float64.
   bounding box there: centre `ax (umin + umax) / 2 + ay (vmin + vmax) / 2`,
   side = 1.5 max(umax - umin, vmax - vmin). (MediaPipe's FaceLandmarkLandmarksToRoi
   instead takes the box in image axes: `tracking_roi_image_bbox`.)
+- **Eyes** (MediaPipe's IrisLandmarkLandmarksToRoi and IrisLandmarkCpu): for the
+  subject's right eye the corners 33 -> 133, for the left 362 -> 263; ROI centre
+  their midpoint, r from the first to the second, side = 2.3 max(|dx|, |dy|);
+  64x64 crop, [lo, hi] = [0, 1], the left eye's crop mirrored left to right
+  (the model knows the right eye); `output_eyes_contours_and_brows` as 71 x
+  (x, y, z) crop pixels, of which the first 16 are the opening (0 and 8 the
+  corners, 1..8 the lower lid, 9..16 the upper); (x / 64, y / 64), x mirrored
+  back as 1 - x for the left eye, through `to_image`.
 """
 
 
@@ -514,12 +559,14 @@ def main():
 
     det_sess = session("face_detection_short_range.onnx")
     lm_sess = session("face_landmark.onnx")
+    eye_sess = session("iris_landmark.onnx")
 
     images, small = make_images()
     files = {}
     result = {
         "generator": "scripts/face_reference.py",
-        "models": ["assets/face/face_detection_short_range.onnx", "assets/face/face_landmark.onnx"],
+        "models": ["assets/face/face_detection_short_range.onnx", "assets/face/face_landmark.onnx",
+                   "assets/face/iris_landmark.onnx"],
         "units": "image pixels (x right, y down); rotation radians, see README.md",
         "images": {},
     }
@@ -553,7 +600,14 @@ def main():
                 "tracking_presence": sigmoid(tlogit),
                 "tracking_crop_tilt_degrees": crop_tilt_degrees(traw),
                 "tracking_roi_image_bbox": tracking_roi_image_bbox(lm).to_json(),
+                "tracking_eyes": {},
             }
+            for eye, start, end, mirrored, ring in EYES:
+                eroi = eye_roi(tlm, start, end)
+                face["tracking_eyes"][eye] = {
+                    "roi": eroi.to_json(), "ring": ring,
+                    "opening": eye_opening(eye_sess, img, eroi, mirrored),
+                }
             entry["face"] = face
             for label, r, lg, tilt in [("landmark ROI", roi, logit, face["crop_tilt_degrees"]),
                                        ("tracking ROI", troi, tlogit, face["tracking_crop_tilt_degrees"])]:

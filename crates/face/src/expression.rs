@@ -6,8 +6,8 @@
 //!
 //! | weight | measure | 1.0 at |
 //! |---|---|---|
-//! | `EyeBlinkLeft/Right` | lid gap (upper to lower lid, middle) over the eye's width | 20 % of the neutral gap |
-//! | `JawOpen` | the larger of the chin's drop (nose tip to chin, vertical) and the lips' inner gap opening | 0.45 over neutral |
+//! | `EyeBlinkLeft/Right` | lid gap (upper to lower lid, the mean of the middle three pairs) over the eye's width | 40 % of the neutral gap |
+//! | `JawOpen` | the mean of the chin's drop (nose tip to chin, vertical) and the lips' inner gap opening | 0.15 over neutral |
 //! | `MouthClose` | jaw opening left over once the lips' own gap is taken off (lips pressed while the jaw drops) | 0.45 |
 //! | `MouthSmileLeft/Right` | mouth corner rise plus half its outward move | 0.12 |
 //! | `MouthPucker` | mouth width (corner to corner) lost | 30 % of neutral |
@@ -54,20 +54,21 @@ pub struct Measures {
 impl Measures {
     /// The measures of head-aligned landmarks `a` ([`mesh::COUNT`]).
     pub fn of(a: &[Vec3]) -> Measures {
-        let gap = |up: usize, low: usize, c0: usize, c1: usize| {
-            (a[up].y - a[low].y) / (a[c0] - a[c1]).length().max(1e-6)
+        let gap = |up: [usize; 3], low: [usize; 3], c0: usize, c1: usize| {
+            let lids: f32 = up.iter().zip(&low).map(|(&u, &l)| a[u].y - a[l].y).sum();
+            lids / 3.0 / (a[c0] - a[c1]).length().max(1e-6)
         };
         let xy = |i: usize| [a[i].x, a[i].y];
         Measures {
             eye_left: gap(
-                mesh::LEFT_EYE_UPPER,
-                mesh::LEFT_EYE_LOWER,
+                mesh::LEFT_EYE_UPPER_LID,
+                mesh::LEFT_EYE_LOWER_LID,
                 mesh::LEFT_EYE_OUTER,
                 mesh::LEFT_EYE_INNER,
             ),
             eye_right: gap(
-                mesh::RIGHT_EYE_UPPER,
-                mesh::RIGHT_EYE_LOWER,
+                mesh::RIGHT_EYE_UPPER_LID,
+                mesh::RIGHT_EYE_LOWER_LID,
                 mesh::RIGHT_EYE_OUTER,
                 mesh::RIGHT_EYE_INNER,
             ),
@@ -163,11 +164,14 @@ pub fn weights(m: &Measures, n: &Measures) -> [f32; arkit::COUNT] {
             w[i] = if v.is_finite() { v } else { 0.0 };
         }
     };
-    let blink = |open: f32, neutral: f32| ramp(1.0 - open / neutral.max(1e-6), 0.8);
+    let blink = |open: f32, neutral: f32| ramp(1.0 - open / neutral.max(1e-6), 0.6);
     set("EyeBlinkLeft", blink(m.eye_left, n.eye_left));
     set("EyeBlinkRight", blink(m.eye_right, n.eye_right));
     let jaw_drop = m.jaw - n.jaw;
-    let jaw = ramp((m.lips - n.lips).max(jaw_drop), 0.45);
+    // Two readings of one opening: the chin's drop (which the face mesh
+    // also moves with the eyes and the head's turn) and the lips' gap
+    // (which stays shut when the lips are pressed, MouthClose).
+    let jaw = ramp(0.5 * ((m.lips - n.lips) + jaw_drop), 0.15);
     set("JawOpen", jaw);
     let lips = m.lips - n.lips;
     set("MouthClose", ramp(jaw_drop - lips.max(0.0), 0.45));
@@ -199,12 +203,15 @@ mod tests {
         let mut put = |i: usize, x: f32, y: f32| a[i] = Vec3::new(x, y, 0.0);
         put(mesh::RIGHT_EYE_OUTER, -0.5, 0.0);
         put(mesh::RIGHT_EYE_INNER, -0.2, 0.0);
-        put(mesh::RIGHT_EYE_UPPER, -0.35, 0.05);
-        put(mesh::RIGHT_EYE_LOWER, -0.35, -0.05);
+        for k in 0..3 {
+            let x = -0.4 + 0.05 * k as f32;
+            put(mesh::RIGHT_EYE_UPPER_LID[k], x, 0.05);
+            put(mesh::RIGHT_EYE_LOWER_LID[k], x, -0.05);
+            put(mesh::LEFT_EYE_UPPER_LID[k], -x, 0.05);
+            put(mesh::LEFT_EYE_LOWER_LID[k], -x, -0.05);
+        }
         put(mesh::LEFT_EYE_OUTER, 0.5, 0.0);
         put(mesh::LEFT_EYE_INNER, 0.2, 0.0);
-        put(mesh::LEFT_EYE_UPPER, 0.35, 0.05);
-        put(mesh::LEFT_EYE_LOWER, 0.35, -0.05);
         put(mesh::NOSE_TIP, 0.0, -0.45);
         put(mesh::CHIN, 0.0, -1.25);
         put(mesh::UPPER_LIP_INNER, 0.0, -0.8);
@@ -234,21 +241,29 @@ mod tests {
         assert!(weights(&Measures::of(&face), &n).iter().all(|v| *v == 0.0));
 
         let mut blink = face.clone();
-        blink[mesh::LEFT_EYE_UPPER].y = -0.04;
+        for (u, l) in mesh::LEFT_EYE_UPPER_LID
+            .iter()
+            .zip(mesh::LEFT_EYE_LOWER_LID)
+        {
+            blink[*u].y = blink[l].y;
+        }
         let w = weights(&Measures::of(&blink), &n);
         assert_eq!(weight(&w, "EyeBlinkLeft"), 1.0);
         assert_eq!(weight(&w, "EyeBlinkRight"), 0.0);
 
         let mut open = face.clone();
-        open[mesh::CHIN].y -= 0.225;
-        open[mesh::LOWER_LIP_INNER].y -= 0.225;
+        open[mesh::CHIN].y -= 0.075;
+        open[mesh::LOWER_LIP_INNER].y -= 0.075;
         let w = weights(&Measures::of(&open), &n);
         assert!((weight(&w, "JawOpen") - 0.5).abs() < 1e-5);
         assert!(weight(&w, "MouthClose") < 1e-5);
-        // The same jaw with the lips kept together: MouthClose.
-        open[mesh::LOWER_LIP_INNER].y += 0.225;
+        // A wider jaw with the lips kept together: MouthClose, and half the
+        // jaw's reading.
+        open[mesh::CHIN].y -= 0.15;
+        open[mesh::LOWER_LIP_INNER].y += 0.075;
         let w = weights(&Measures::of(&open), &n);
         assert!((weight(&w, "MouthClose") - 0.5).abs() < 1e-5);
+        assert!((weight(&w, "JawOpen") - 0.75).abs() < 1e-5);
 
         let mut smile = face.clone();
         smile[mesh::MOUTH_LEFT] += Vec3::new(0.04, 0.04, 0.0);

@@ -2,10 +2,10 @@
 //! video or an image folder, engine-free (the plugin and `travatar-capture
 //! track` use it).
 //!
-//! It runs Google's MediaPipe face detector and face-mesh landmark model
-//! (Apache-2.0, converted to ONNX and shipped in `assets/face/`, built into
-//! this crate; [`models`]) with ONNX Runtime, as MediaPipe's face-mesh graph
-//! does:
+//! It runs Google's MediaPipe face detector, face-mesh landmark model and
+//! eye (iris) landmark model (Apache-2.0, converted to ONNX and shipped in
+//! `assets/face/`, built into this crate; [`models`]) with ONNX Runtime, as
+//! MediaPipe's face-mesh graph with refined landmarks does:
 //!
 //! 1. [`detect`]: the detector on the letterboxed frame, its 896 anchors
 //!    ([`anchors`]) decoded, weighted non-maximum suppression;
@@ -14,13 +14,16 @@
 //! 3. 468 landmarks in it; the next frame's region comes from them
 //!    ([`tracker::roi_of_landmarks`]), and the detector runs again only
 //!    when the landmark model loses the face;
-//! 4. the head pose from the landmarks ([`pose`]), ARKit-named weights from
+//! 4. each eye cropped between its corners and its opening read by the eye
+//!    model ([`eyes`]);
+//! 5. the head pose from the landmarks ([`pose`]), ARKit-named weights from
 //!    geometric measures against a calibrated neutral face ([`expression`]),
 //!    smoothed by One Euro filters ([`filter`]).
 
 pub mod anchors;
 pub mod detect;
 pub mod expression;
+pub mod eyes;
 pub mod filter;
 pub mod frame;
 pub mod mesh;

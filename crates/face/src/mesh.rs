@@ -15,6 +15,10 @@ pub const RIGHT_EYE_INNER: usize = 133;
 pub const RIGHT_EYE_UPPER: usize = 159;
 /// Right eye, lower lid (middle).
 pub const RIGHT_EYE_LOWER: usize = 145;
+/// Right eye, the upper lid's middle three points (outer to inner).
+pub const RIGHT_EYE_UPPER_LID: [usize; 3] = [160, 159, 158];
+/// Right eye, the lower lid's points below them.
+pub const RIGHT_EYE_LOWER_LID: [usize; 3] = [144, 145, 153];
 /// Left eye, outer corner.
 pub const LEFT_EYE_OUTER: usize = 263;
 /// Left eye, inner corner.
@@ -23,6 +27,10 @@ pub const LEFT_EYE_INNER: usize = 362;
 pub const LEFT_EYE_UPPER: usize = 386;
 /// Left eye, lower lid (middle).
 pub const LEFT_EYE_LOWER: usize = 374;
+/// Left eye, the upper lid's middle three points (outer to inner).
+pub const LEFT_EYE_UPPER_LID: [usize; 3] = [387, 386, 385];
+/// Left eye, the lower lid's points below them.
+pub const LEFT_EYE_LOWER_LID: [usize; 3] = [373, 374, 380];
 /// Upper lip, inner edge (middle).
 pub const UPPER_LIP_INNER: usize = 13;
 /// Lower lip, inner edge (middle).

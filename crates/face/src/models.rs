@@ -1,5 +1,6 @@
-//! The two ONNX models, run with ONNX Runtime: the face detector and the
-//! face-mesh landmark model (MediaPipe's, converted by
+//! The three ONNX models, run with ONNX Runtime: the face detector, the
+//! face-mesh landmark model and the eye (iris) landmark model (MediaPipe's,
+//! converted by
 //! `scripts/convert_face_models.py`; interfaces in `assets/face/README.md`).
 //! The shipped files are built into the crate, so nothing is installed or
 //! looked up at run time; [`FaceModels::from_files`] takes others of the
@@ -14,6 +15,10 @@ use std::path::Path;
 pub const DETECTOR_SIZE: u32 = 128;
 /// The landmark model's input side, pixels.
 pub const LANDMARK_SIZE: u32 = 192;
+/// The eye model's input side, pixels.
+pub const EYE_SIZE: u32 = 64;
+/// Points of the eye model's contour output (eye, lids and brow).
+pub const EYE_CONTOUR_POINTS: usize = 71;
 /// The detector's anchors (rows of its outputs).
 pub const DETECTOR_ANCHORS: usize = 896;
 
@@ -23,12 +28,17 @@ const DETECTOR_SCORES: &str = "classificators";
 const LANDMARK_INPUT: &str = "input_1";
 const LANDMARK_POINTS: &str = "conv2d_21";
 const LANDMARK_PRESENCE: &str = "conv2d_31";
+const EYE_INPUT: &str = "input_1";
+const EYE_CONTOUR: &str = "output_eyes_contours_and_brows";
+const EYE_IRIS: &str = "output_iris";
 
 /// `assets/face/face_detection_short_range.onnx`.
 static SHIPPED_DETECTOR: &[u8] =
     include_bytes!("../../../assets/face/face_detection_short_range.onnx");
 /// `assets/face/face_landmark.onnx`.
 static SHIPPED_LANDMARKS: &[u8] = include_bytes!("../../../assets/face/face_landmark.onnx");
+/// `assets/face/iris_landmark.onnx`.
+static SHIPPED_EYES: &[u8] = include_bytes!("../../../assets/face/iris_landmark.onnx");
 
 /// One session with the name of its model, for messages.
 struct Model {
@@ -127,28 +137,46 @@ pub struct LandmarkOutput {
     pub presence: f32,
 }
 
-/// The detector and the landmark model, one ONNX Runtime session each
-/// (one intra-op thread: the tracker runs beside the app).
+/// What the eye model gives for one eye crop (the subject's right eye as
+/// the model knows it; a left eye's crop is mirrored first).
+pub struct EyeOutput {
+    /// `[EYE_CONTOUR_POINTS][3]`: x, y, z in crop pixels; the first 16 are
+    /// the eye's opening (0 and 8 its corners, 1..8 the lower lid, 9..16 the
+    /// upper).
+    pub contour: Vec<f32>,
+}
+
+/// The detector, the landmark model and the eye model, one ONNX Runtime
+/// session each (one intra-op thread: the tracker runs beside the app).
 pub struct FaceModels {
     detector: Model,
     landmarks: Model,
+    eyes: Model,
 }
 
 impl FaceModels {
     /// The models shipped in `assets/face/` (built into the crate).
     pub fn shipped() -> Result<FaceModels, FaceError> {
-        FaceModels::from_bytes(SHIPPED_DETECTOR, SHIPPED_LANDMARKS)
+        FaceModels::from_bytes(SHIPPED_DETECTOR, SHIPPED_LANDMARKS, SHIPPED_EYES)
     }
 
     /// Models of the same interfaces from files.
-    pub fn from_files(detector: &Path, landmarks: &Path) -> Result<FaceModels, FaceError> {
+    pub fn from_files(
+        detector: &Path,
+        landmarks: &Path,
+        eyes: &Path,
+    ) -> Result<FaceModels, FaceError> {
         let read =
             |p: &Path| std::fs::read(p).map_err(|e| FaceError::Io(format!("{}: {e}", p.display())));
-        FaceModels::from_bytes(&read(detector)?, &read(landmarks)?)
+        FaceModels::from_bytes(&read(detector)?, &read(landmarks)?, &read(eyes)?)
     }
 
     /// Models of the same interfaces from their bytes.
-    pub fn from_bytes(detector: &[u8], landmarks: &[u8]) -> Result<FaceModels, FaceError> {
+    pub fn from_bytes(
+        detector: &[u8],
+        landmarks: &[u8],
+        eyes: &[u8],
+    ) -> Result<FaceModels, FaceError> {
         Ok(FaceModels {
             detector: Model::open(
                 "the face detector",
@@ -161,6 +189,12 @@ impl FaceModels {
                 landmarks,
                 &[LANDMARK_INPUT],
                 &[LANDMARK_POINTS, LANDMARK_PRESENCE],
+            )?,
+            eyes: Model::open(
+                "the eye landmark model",
+                eyes,
+                &[EYE_INPUT],
+                &[EYE_CONTOUR, EYE_IRIS],
             )?,
         })
     }
@@ -199,5 +233,18 @@ impl FaceModels {
             .unwrap_or(f32::NEG_INFINITY);
         let points = out.pop().unwrap_or_default();
         Ok(LandmarkOutput { points, presence })
+    }
+
+    /// Runs the eye model on an `EYE_SIZE` square NHWC crop in `[0, 1]`.
+    pub fn eye(&mut self, crop: Vec<f32>) -> Result<EyeOutput, FaceError> {
+        let mut out = self.eyes.run(
+            EYE_INPUT,
+            EYE_SIZE,
+            crop,
+            &[(EYE_CONTOUR, EYE_CONTOUR_POINTS * 3), (EYE_IRIS, 15)],
+        )?;
+        out.pop();
+        let contour = out.pop().unwrap_or_default();
+        Ok(EyeOutput { contour })
     }
 }

@@ -1,12 +1,14 @@
 //! The tracker: per frame, landmarks from the last frame's face region, or
 //! a new detection when there is none or the face was lost; then the head
-//! pose, the expression weights (against the neutral face calibrated over
+//! pose and the next frame's region (from the face mesh), the eyes refined
+//! by the eye model, the expression weights (against the neutral face calibrated over
 //! the first frames) and their smoothing.
 
 use crate::FaceError;
 use crate::anchors::{Anchor, AnchorOptions, anchors};
 use crate::detect::{DecodeOptions, Detection, LEFT_EYE, RIGHT_EYE, decode};
 use crate::expression::{Measures, Neutral, weights};
+use crate::eyes::{Eye, read_eye, refine_eyes};
 use crate::filter::{OneEuro, OneEuroState};
 use crate::frame::Frame;
 use crate::mesh;
@@ -59,6 +61,10 @@ pub struct TrackerOptions {
     /// Focal length in pixels for the head translation; `None`: the
     /// frame's longer side (a field of view of about 53 degrees).
     pub focal_px: Option<f32>,
+    /// Refine the eyes' openings with the eye model ([`crate::eyes`]): the
+    /// blinks read from them. `false` keeps the face mesh's eyes (two
+    /// model runs a frame fewer).
+    pub refine_eyes: bool,
 }
 
 impl Default for TrackerOptions {
@@ -71,6 +77,7 @@ impl Default for TrackerOptions {
             smoothing: Some(OneEuro::default()),
             calibration_frames: 30,
             focal_px: None,
+            refine_eyes: true,
         }
     }
 }
@@ -110,7 +117,8 @@ pub struct TrackedFace {
     /// the last frame's landmarks).
     pub detected: bool,
     /// [`mesh::COUNT`] landmarks: image pixels and depth (z away from the
-    /// camera, x's scale).
+    /// camera, x's scale); the eyes' openings are the eye model's when
+    /// [`TrackerOptions::refine_eyes`] is set.
     pub landmarks: Vec<Vec3>,
     /// The landmark model's face presence, `0..1`.
     pub presence: f32,
@@ -248,6 +256,18 @@ impl Tracker {
         Ok((points, 1.0 / (1.0 + (-out.presence).exp())))
     }
 
+    /// The opening of `eye` in `frame` (image pixels, in [`Eye::ring`]'s
+    /// order), read by the eye model from the crop the face mesh's
+    /// `landmarks` give.
+    pub fn eye(
+        &mut self,
+        frame: &Frame,
+        landmarks: &[Vec3],
+        eye: &Eye,
+    ) -> Result<[Vec2; 16], FaceError> {
+        read_eye(&mut self.models, frame, landmarks, eye)
+    }
+
     /// Forgets the face (the next frame detects again) and the neutral
     /// calibration.
     pub fn reset(&mut self) {
@@ -302,7 +322,7 @@ impl Tracker {
             }
             found = Some((roi, true, points, presence));
         }
-        let (roi, detected, landmarks, presence) = found.expect("set above");
+        let (roi, detected, mut landmarks, presence) = found.expect("set above");
         let focal = self
             .options
             .focal_px
@@ -312,6 +332,9 @@ impl Tracker {
             return Ok(Err(NoFace::NotConfirmed));
         };
         self.roi = Some(roi_of_landmarks(&landmarks, self.options.roi_scale));
+        if self.options.refine_eyes {
+            refine_eyes(&mut self.models, frame, &mut landmarks)?;
+        }
         let measures = Measures::of(&head_aligned(&landmarks, &pose));
         let calibrated = self.neutral.frames() >= self.options.calibration_frames.max(1);
         let mut w = [0.0; arkit::COUNT];

@@ -1,14 +1,15 @@
 //! The Rust tracker against `scripts/face_reference.py` (the same pipeline
 //! in Python over ONNX Runtime, `tests/data/face/reference.json`) on the
 //! same images: detections, the landmark regions, the landmarks of both the
-//! detection's region and the tracking region; then the tracker as a whole
-//! on them, and on frames with no face.
+//! detection's region and the tracking region, the eye model's openings on
+//! the crops the tracking landmarks give; then the tracker as a whole on
+//! them, and on frames with no face.
 
 use glam::{Vec2, Vec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use travatar_face::tracker::{roi_of_detection, roi_of_landmarks};
-use travatar_face::{FacePick, Frame, NoFace, Roi, Tracker, TrackerOptions};
+use travatar_face::{FacePick, Frame, NoFace, Roi, Tracker, TrackerOptions, eyes};
 
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/face")
@@ -116,6 +117,30 @@ fn the_pipeline_matches_the_reference_script() {
         let (points, _) = t.landmarks(&frame, &next).unwrap();
         let far = farthest(&points, &landmarks(&face["tracking_landmarks"]));
         assert!(far < 0.05, "{name}: tracking landmarks {far} px off");
+        // The eye model on the crops those landmarks give.
+        for (key, eye) in [("right_eye", eyes::RIGHT), ("left_eye", eyes::LEFT)] {
+            let want = &face["tracking_eyes"][key];
+            let ring: Vec<usize> = want["ring"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap() as usize)
+                .collect();
+            assert_eq!(ring, eye.ring, "{name} {key}: ring");
+            assert_roi(
+                &format!("{name} {key}"),
+                &eyes::eye_roi(&points, &eye),
+                &roi(&want["roi"]),
+            );
+            let opening = t.eye(&frame, &points, &eye).unwrap();
+            let far = opening
+                .iter()
+                .zip(want["opening"].as_array().unwrap())
+                .map(|(p, w)| (*p - v2(w)).length())
+                .fold(0.0, f32::max);
+            eprintln!("{name} {key}: opening within {far:.4} px of the reference's");
+            assert!(far < 0.05, "{name} {key}: opening {far} px off");
+        }
     }
 }
 
@@ -227,4 +252,97 @@ fn unreadable_frames_are_named() {
         .unwrap_err();
     assert!(e.to_string().contains("clip.mp4"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `frame` with the opening of `eye` (the reference's points) painted over
+/// in the skin colour from below it: the eye shut.
+fn paint_shut(frame: &Frame, opening: &[Vec2]) -> Frame {
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let mut rgb = frame.rgb().to_vec();
+    let lo = opening.iter().fold(Vec2::splat(f32::MAX), |m, p| m.min(*p));
+    let hi = opening.iter().fold(Vec2::splat(f32::MIN), |m, p| m.max(*p));
+    // Skin: the pixel an eye's height below the opening.
+    let at = |x: usize, y: usize| (y * w + x) * 3;
+    let below = at(
+        ((lo.x + hi.x) * 0.5) as usize,
+        (hi.y + (hi.y - lo.y)) as usize,
+    );
+    let skin = [rgb[below], rgb[below + 1], rgb[below + 2]];
+    // The ring runs along the lower lid, then back along the upper.
+    let polygon: Vec<Vec2> = opening[..9]
+        .iter()
+        .chain(opening[9..].iter().rev())
+        .copied()
+        .collect();
+    let inside = |p: Vec2| {
+        let mut odd = false;
+        for k in 0..polygon.len() {
+            let (a, b) = (polygon[k], polygon[(k + 1) % polygon.len()]);
+            if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+                odd = !odd;
+            }
+        }
+        odd
+    };
+    for y in (lo.y as usize).saturating_sub(1)..(hi.y as usize + 2).min(h) {
+        for x in (lo.x as usize).saturating_sub(1)..(hi.x as usize + 2).min(w) {
+            // Grown by a pixel: the lash line goes too.
+            let p = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+            let near = [Vec2::ZERO, Vec2::X, -Vec2::X, Vec2::Y, -Vec2::Y];
+            if near.iter().any(|d| inside(p + *d)) {
+                rgb[at(x, y)..at(x, y) + 3].copy_from_slice(&skin);
+            }
+        }
+    }
+    Frame::new(frame.width(), frame.height(), rgb).unwrap()
+}
+
+#[test]
+fn an_eye_painted_shut_reads_as_that_eyes_blink() {
+    let Some(mut t) = tracker("an_eye_painted_shut_reads_as_that_eyes_blink") else {
+        return;
+    };
+    t.options.smoothing = None;
+    t.options.calibration_frames = 3;
+    let r = reference();
+    // The larger face of two_faces.png: the photo at full resolution.
+    let face = &r["images"]["two_faces.png"]["face"];
+    let opening = |key: &str| -> Vec<Vec2> {
+        face["tracking_eyes"][key]["opening"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(v2)
+            .collect()
+    };
+    let upright = Frame::open(&data().join("two_faces.png")).unwrap();
+    let weight = |f: &travatar_face::TrackedFace, n: &str| {
+        f.weights[travatar_core::drive::arkit::index(n).unwrap()]
+    };
+    for k in 0..4 {
+        let f = t.track(&upright, k as f64 / 30.0).unwrap().unwrap();
+        assert!(weight(&f, "EyeBlinkRight") < 0.1 && weight(&f, "EyeBlinkLeft") < 0.1);
+    }
+    // The subject's right eye (image left) shut: its blink, not the other's.
+    let right_shut = paint_shut(&upright, &opening("right_eye"));
+    let f = t.track(&right_shut, 0.2).unwrap().unwrap();
+    let (r_, l_) = (weight(&f, "EyeBlinkRight"), weight(&f, "EyeBlinkLeft"));
+    eprintln!("right eye painted shut: EyeBlinkRight {r_}, EyeBlinkLeft {l_}");
+    assert!(r_ > 0.4 && l_ < 0.2, "right {r_}, left {l_}");
+    // Both shut.
+    let both = paint_shut(&right_shut, &opening("left_eye"));
+    let f = t.track(&both, 0.25).unwrap().unwrap();
+    let (r_, l_) = (weight(&f, "EyeBlinkRight"), weight(&f, "EyeBlinkLeft"));
+    eprintln!("both painted shut: EyeBlinkRight {r_}, EyeBlinkLeft {l_}");
+    assert!(r_ > 0.4 && l_ > 0.4, "right {r_}, left {l_}");
+    // The face mesh's own lids hardly move: the eye model is what reads it.
+    t.reset();
+    t.options.refine_eyes = false;
+    for k in 0..4 {
+        t.track(&upright, k as f64 / 30.0).unwrap().unwrap();
+    }
+    let f = t.track(&both, 0.2).unwrap().unwrap();
+    let (mr, ml) = (weight(&f, "EyeBlinkRight"), weight(&f, "EyeBlinkLeft"));
+    eprintln!("the face mesh's lids alone: EyeBlinkRight {mr}, EyeBlinkLeft {ml}");
+    assert!(mr < r_ && ml < l_, "mesh {mr} {ml}, refined {r_} {l_}");
 }
