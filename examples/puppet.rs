@@ -10,6 +10,7 @@
 //! cargo run --example puppet --features window -- [PACKAGE] [--csv FILE | --udp PORT | --video FILE | --images DIR] [--env MAP.exr]
 //! cargo run --example puppet --features window,webcam -- [PACKAGE] --webcam [INDEX]
 //! cargo run --example puppet -- [PACKAGE] [--csv FILE | --udp PORT | --video FILE | --images DIR] [--env MAP.exr] --headless [--frames N] [--out DIR] [--size WxH]
+//! cargo run --example puppet -- [PACKAGE] --csv FILE --headless --at SECONDS,... [--out DIR]
 //! ```
 //!
 //! `PACKAGE` defaults to `assets/demo/avatar.travatar` (what `cargo xtask
@@ -21,7 +22,8 @@
 //! window, works on lavapipe): renders `N` frames (default 6, 640x640)
 //! into `DIR/puppet_0000.png`, ... (default `target/puppet`); with a clip
 //! the frames are spread evenly over its most expressive stretch (a third
-//! of it, at most 4 s: `CsvClip::most_expressive`), with UDP each shows the
+//! of it, at most 4 s: `CsvClip::most_expressive`) or show the clip times
+//! of `--at 0.5,1.2,...` (seconds; from the front), with UDP each shows the
 //! newest packet when the frame starts (the drive is held while it decodes
 //! and renders). The camera is framed on the package's template (the bust
 //! fills most of the view) and turns from 20 degrees left to 20 right over
@@ -51,8 +53,8 @@ const NAME: &str = "puppet";
 const STRETCH_S: f64 = 4.0;
 /// The headless camera's turn either side of the front, radians.
 const ORBIT_YAW: f32 = 0.35;
-const USAGE: &str =
-    " [--csv FILE | --udp PORT | --video FILE | --images DIR] [--env MAP.exr] [--screenshot PNG]";
+const USAGE: &str = " [--csv FILE | --udp PORT | --video FILE | --images DIR] [--env MAP.exr] \
+     [--screenshot PNG] [--at SECONDS,...]";
 
 /// Where the face comes from.
 #[derive(Clone, Debug, PartialEq)]
@@ -91,6 +93,9 @@ pub struct PuppetArgs {
     /// Window mode: write a screenshot here once the avatar shows its
     /// decoded frame, then exit.
     pub screenshot: Option<PathBuf>,
+    /// Headless with a clip: show these clip times (seconds), one frame
+    /// each, from the front, instead of its most expressive stretch.
+    pub at: Option<Vec<f64>>,
 }
 
 impl PuppetArgs {
@@ -99,6 +104,7 @@ impl PuppetArgs {
         let mut source = Source::Csv(sky::root().join("assets/clips/synthetic.csv"));
         let mut env = sky::root().join("assets/env/studio.exr");
         let mut screenshot = None;
+        let mut at = None;
         let mut rest = Vec::new();
         let mut it = args.into_iter().peekable();
         while let Some(arg) = it.next() {
@@ -131,16 +137,43 @@ impl PuppetArgs {
                 }
                 "--env" => env = PathBuf::from(value("--env")?),
                 "--screenshot" => screenshot = Some(PathBuf::from(value("--screenshot")?)),
+                "--at" => at = Some(parse_times(&value("--at")?)?),
                 _ => rest.push(arg),
             }
         }
+        let mut common = Args::parse_from(NAME, rest, USAGE)?;
+        if let Some(times) = &at {
+            if !matches!(source, Source::Csv(_)) || !common.headless {
+                return Err("--at needs a clip (--csv, the default) and --headless".into());
+            }
+            common.frames = times.len() as u32;
+        }
         Ok(PuppetArgs {
-            common: Args::parse_from(NAME, rest, USAGE)?,
+            common,
             source,
             env,
             screenshot,
+            at,
         })
     }
+}
+
+/// `--at`'s list: comma-separated clip times in seconds, each finite and
+/// not negative.
+fn parse_times(list: &str) -> Result<Vec<f64>, String> {
+    let times = list
+        .split(',')
+        .map(|t| match t.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+            _ => Err(format!(
+                "--at {list}: {t:?} is not a clip time in seconds (e.g. --at 0.5,1.2)"
+            )),
+        })
+        .collect::<Result<Vec<f64>, String>>()?;
+    if times.len() > 64 {
+        return Err(format!("--at {list}: {} times, at most 64", times.len()));
+    }
+    Ok(times)
 }
 
 /// The map as a skybox, and its automatic-exposure gain for the package.
@@ -258,7 +291,7 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
     // relighting reads.
     let is_clip = matches!(args.source, Source::Csv(_));
     run_headless(app, &args.common, sink, NAME, |world, k| {
-        let turn = if frames > 1 {
+        let turn = if frames > 1 && args.at.is_none() {
             k as f32 / (frames - 1) as f32 * 2.0 - 1.0
         } else {
             0.0
@@ -283,8 +316,11 @@ pub fn run_puppet_headless(args: &PuppetArgs) -> Result<(), String> {
         match stretch.flatten() {
             Some((a, b)) => {
                 // A clip is posed by hand: frame k shows clip time
-                // a + (b - a) k / N.
-                let t = a + (b - a) * k as f64 / frames as f64;
+                // a + (b - a) k / N, or the k-th of `--at`.
+                let t = match &args.at {
+                    Some(times) => times[k as usize],
+                    None => a + (b - a) * k as f64 / frames as f64,
+                };
                 for mut d in world.query::<&mut LiveLinkCsvDrive>().iter_mut(world) {
                     d.playing = false;
                     d.position = t;

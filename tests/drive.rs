@@ -402,6 +402,60 @@ fn puppet_renders_headless_with_the_clip() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+#[test]
+fn puppet_shows_the_clip_times_it_is_given() {
+    let parse = |extra: &[&str]| {
+        let mut args = vec![root().join(FIXTURE).to_string_lossy().into_owned()];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        puppet::PuppetArgs::parse(args)
+    };
+    let args = parse(&["--headless", "--at", "0.1, 0.5,2", "--frames", "9"]).unwrap();
+    assert_eq!(args.at, Some(vec![0.1, 0.5, 2.0]));
+    assert_eq!(args.common.frames, 3, "one frame per clip time");
+    for (bad, says) in [
+        (
+            vec!["--headless", "--at", "0.1,soon"],
+            "\"soon\" is not a clip time",
+        ),
+        (vec!["--headless", "--at", "-1"], "is not a clip time"),
+        (
+            vec!["--at", "0.1"],
+            "needs a clip (--csv, the default) and --headless",
+        ),
+        (
+            vec!["--headless", "--images", "frames", "--at", "0.1"],
+            "needs a clip",
+        ),
+    ] {
+        let e = parse(&bad)
+            .err()
+            .unwrap_or_else(|| panic!("{bad:?} was taken"));
+        assert!(e.contains(says), "{bad:?}: {e}");
+    }
+
+    let _serial = common::SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out: PathBuf =
+        std::env::temp_dir().join(format!("travatar-puppet-at-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let args = parse(&[
+        "--headless",
+        "--at",
+        "0.2,1.0",
+        "--size",
+        "48x48",
+        "--out",
+        out.to_string_lossy().as_ref(),
+    ])
+    .unwrap();
+    puppet::run_puppet_headless(&args).unwrap();
+    for k in 0..2 {
+        let png = out.join(format!("puppet_{k:04}.png"));
+        assert!(png.is_file(), "{} missing", png.display());
+    }
+    assert!(!out.join("puppet_0002.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// Spawns an avatar of `model` played by a ramp clip in `app`.
 fn spawn_clip_avatar(app: &mut App, model: AvatarPackage) -> Entity {
     let world = app.world_mut();
