@@ -15,7 +15,9 @@
 //!
 //! The texel's distance behind the edge is `(w - cover_at) * span` mm, with
 //! `cover_at` the closure at which the edge reaches it and `span` the way the
-//! edge travels (mm) from its open position to the closure line.
+//! edge travels (mm) from its open position to a little past the closure
+//! line (the lid's soft edge, which lies behind its front: an open eye is
+//! exactly its paint, a shut one all lid).
 
 use super::head::landmarks;
 use super::noise::smoothstep;
@@ -28,6 +30,9 @@ pub const HALF_WIDTH: f32 = 12.5;
 /// below its centre (`EYE_L.y - 2.5` mm at the centre, the blendshape's lid
 /// line).
 const CLOSURE: f32 = 0.43;
+
+/// Width (mm) of a lid's soft edge, behind its front.
+const SOFT_EDGE: f32 = 0.6;
 
 /// Colour of the lash line.
 const LASH: [f32; 3] = [0.03, 0.02, 0.02];
@@ -63,15 +68,17 @@ impl Opening {
         })
     }
 
-    /// The lid that covers this point as the eye closes.
+    /// The lid that covers this point as the eye closes. Each lid's edge
+    /// travels from the opening's edge to [`SOFT_EDGE`] past the closure
+    /// line, so that a shut eye is covered up to the line itself.
     fn cover(&self) -> (bool, f32, f32) {
         let top = self.half_h + 0.4;
         let line = -CLOSURE * self.half_h;
         if self.ey >= line {
-            let span = top - line;
+            let span = top - line + SOFT_EDGE;
             (true, (top - self.ey) / span, span)
         } else {
-            let span = line + top;
+            let span = line + SOFT_EDGE + top;
             (false, (self.ey + top) / span, span)
         }
     }
@@ -112,10 +119,12 @@ impl LidTexel {
     /// (albedo, specular) at closure `w`, given the open eye's.
     pub fn shade(&self, w: f32, eye: [f32; 3], eye_specular: f32) -> ([f32; 3], f32) {
         let behind = (w - self.cover_at) * self.span;
-        if behind <= -0.3 {
+        if behind <= 0.0 {
             return (eye, eye_specular);
         }
-        let covered = smoothstep(-0.3, 0.3, behind);
+        // The lid's soft edge lies behind it, so an open eye is exactly its
+        // paint.
+        let covered = smoothstep(0.0, SOFT_EDGE, behind);
         let (width, dark) = if self.upper { (1.0, 0.9) } else { (0.6, 0.5) };
         let lash = dark * smoothstep(width + 0.3, width - 0.3, behind);
         let lid: [f32; 3] = std::array::from_fn(|c| self.skin[c] + (LASH[c] - self.skin[c]) * lash);
@@ -139,7 +148,8 @@ mod tests {
 
     #[test]
     fn an_open_eye_is_untouched_and_a_closed_one_is_skin() {
-        for ey in [-5.5, -3.0, -1.0, 0.0, 2.0, 5.5] {
+        // Up to the opening's soft edge (half_h + 0.4 = 6.2 at the centre).
+        for ey in [-6.15, -5.5, -3.0, -1.0, 0.0, 2.0, 5.5, 6.15] {
             let t = texel(ey);
             assert_eq!(t.shade(0.0, EYE, 0.25), (EYE, 0.25), "ey {ey}");
             let (a, s) = t.shade(1.0, EYE, 0.25);
