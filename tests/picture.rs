@@ -51,6 +51,7 @@ fn package() -> (PathBuf, PathBuf) {
         lr_decay_iters: None,
         ambient_fade: 0.0,
         ray_focus: 0.8,
+        encoder_res: None,
         l1_rays: L1Rays::All,
         view_frame: ViewFrame::Head,
         resume: false,

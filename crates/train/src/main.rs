@@ -76,6 +76,10 @@ enum Command {
         /// its plate, dilated; importance-weighted in L1); 0: uniform.
         #[arg(long, default_value_t = travatar_train::run::sampling::DEFAULT_FOCUS_FRACTION)]
         ray_focus: f32,
+        /// Side of a new run's motion-encoder views in pixels (a power of two
+        /// >= 8; default: the preset's, 64 for small)
+        #[arg(long)]
+        encoder_res: Option<usize>,
         /// The rays a new run's L1 compares: the sampled rays and the VGG/GAN
         /// patch's (all), or the sampled ones only.
         #[arg(long, value_enum, default_value_t = L1Rays::All)]
@@ -309,6 +313,7 @@ fn run() -> anyhow::Result<i32> {
             lr_decay_iters,
             ambient_fade,
             ray_focus,
+            encoder_res,
             l1_rays,
             view_frame,
             resume,
@@ -356,6 +361,7 @@ fn run() -> anyhow::Result<i32> {
                 lr_decay_iters,
                 ambient_fade,
                 ray_focus,
+                encoder_res,
                 l1_rays,
                 view_frame: match view_frame {
                     ViewFrameArg::Head => ViewFrame::Head,

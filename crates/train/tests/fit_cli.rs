@@ -316,6 +316,47 @@ fn mismatched_datasets_and_bad_input_are_refused() {
 }
 
 #[test]
+fn a_new_run_takes_the_encoder_view_side_it_is_given() {
+    let data = make_dataset(&tmp("data-enc"), 2, common::N_LIGHTS, false);
+    let out = tmp("run-enc");
+    fit(
+        &data,
+        &out,
+        2,
+        &["--preview-every", "0", "--encoder-res", "32"],
+    );
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(info["config"]["encoder_res"], 32, "the tiny preset's is 16");
+    // Eval encodes at the run's side.
+    let o = out.to_str().unwrap();
+    ok(&[
+        "eval",
+        "--run",
+        o,
+        "--data",
+        data.to_str().unwrap(),
+        "--quiet",
+    ]);
+    // Not a power of two: refused, naming the field, and no run is written.
+    let bad = tmp("run-enc-bad");
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        bad.to_str().unwrap(),
+        "--encoder-res",
+        "48",
+        "--quiet",
+    ]);
+    assert!(e.contains("encoder_res = 48"), "{e}");
+    assert!(!bad.join("run.json").exists());
+}
+
+#[test]
 fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_env_warns_on_patterns() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
     let out = tmp("run-lcl");

@@ -102,6 +102,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             lr_decay_iters: None,
             ambient_fade: 0.0,
             ray_focus: sampling::DEFAULT_FOCUS_FRACTION,
+            encoder_res: None,
             l1_rays: L1Rays::All,
             view_frame: ViewFrame::Head,
             resume,

@@ -87,6 +87,8 @@ pub struct FitOptions {
     pub ambient_fade: f64,
     /// The share of a new run's rays drawn on the head (0: uniform).
     pub ray_focus: f32,
+    /// A new run's encoder view side instead of the preset's.
+    pub encoder_res: Option<usize>,
     /// The rays a new run's L1 compares.
     pub l1_rays: L1Rays,
     /// The frame of a new run's view direction.

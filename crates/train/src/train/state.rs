@@ -28,6 +28,9 @@ fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarCo
     if let Some(lr) = opts.lr {
         c.lr = lr;
     }
+    if let Some(res) = opts.encoder_res {
+        c.encoder_res = res;
+    }
     for w in &opts.weights {
         set_weight(&mut c.loss, w)?;
     }
