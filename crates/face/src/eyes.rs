@@ -16,8 +16,8 @@
 use crate::FaceError;
 use crate::frame::Frame;
 use crate::mesh;
-use crate::models::{EYE_CONTOUR_POINTS, EYE_SIZE, FaceModels};
-use crate::roi::Roi;
+use crate::models::{EYE_SIZE, FaceModels};
+use crate::roi::{Roi, line_rotation};
 use glam::{Vec2, Vec3};
 
 /// The crop's side over the corners' longer axis-aligned extent.
@@ -63,7 +63,7 @@ pub fn eye_roi(landmarks: &[Vec3], eye: &Eye) -> Roi {
     Roi {
         centre: (a + b) * 0.5,
         side: EYE_ROI_SCALE * d.x.abs().max(d.y.abs()),
-        rotation: (-d.y).atan2(d.x),
+        rotation: line_rotation(a, b),
     }
 }
 
@@ -79,44 +79,44 @@ fn mirror(crop: &mut [f32], n: usize) {
 }
 
 /// The opening of `eye` in `frame` (image pixels, in [`Eye::ring`]'s order),
-/// read by the eye model from the crop that `landmarks` give.
+/// read by the eye model from the crop that `landmarks` give; `None` where
+/// that crop is degenerate (the corners on one point).
 pub fn read_eye(
     models: &mut FaceModels,
     frame: &Frame,
     landmarks: &[Vec3],
     eye: &Eye,
-) -> Result<[Vec2; 16], FaceError> {
+) -> Result<Option<[Vec2; 16]>, FaceError> {
     let roi = eye_roi(landmarks, eye);
-    let n = EYE_SIZE as usize;
+    if !roi.is_valid() {
+        return Ok(None);
+    }
     let mut crop = frame.crop(&roi, EYE_SIZE, [0.0, 1.0]);
     if eye.mirrored {
-        mirror(&mut crop, n);
+        mirror(&mut crop, EYE_SIZE as usize);
     }
-    let out = models.eye(crop)?;
-    debug_assert_eq!(out.contour.len(), EYE_CONTOUR_POINTS * 3);
+    let contour = models.eye(crop)?.contour;
     let size = EYE_SIZE as f32;
-    Ok(std::array::from_fn(|j| {
-        let (x, y) = (out.contour[j * 3] / size, out.contour[j * 3 + 1] / size);
+    Ok(Some(std::array::from_fn(|j| {
+        let (x, y) = (contour[j * 3] / size, contour[j * 3 + 1] / size);
         let x = if eye.mirrored { 1.0 - x } else { x };
         roi.to_image(Vec2::new(x, y))
-    }))
+    })))
 }
 
 /// `landmarks` with both eyes' openings replaced by what the eye model reads
-/// (x and y; each point keeps the face mesh's depth). Skipped, with the mesh
-/// left as it is, where an eye's crop is degenerate (corners on one point).
+/// (x and y; each point keeps the face mesh's depth). An eye whose crop is
+/// degenerate keeps the mesh's opening.
 pub fn refine_eyes(
     models: &mut FaceModels,
     frame: &Frame,
     landmarks: &mut [Vec3],
 ) -> Result<(), FaceError> {
     for eye in [RIGHT, LEFT] {
-        if !eye_roi(landmarks, &eye).is_valid() {
-            continue;
-        }
-        let opening = read_eye(models, frame, landmarks, &eye)?;
-        for (&k, p) in eye.ring.iter().zip(opening) {
-            landmarks[k] = p.extend(landmarks[k].z);
+        if let Some(opening) = read_eye(models, frame, landmarks, &eye)? {
+            for (&k, p) in eye.ring.iter().zip(opening) {
+                landmarks[k] = p.extend(landmarks[k].z);
+            }
         }
     }
     Ok(())

@@ -241,9 +241,8 @@ impl FaceModels {
             EYE_INPUT,
             EYE_SIZE,
             crop,
-            &[(EYE_CONTOUR, EYE_CONTOUR_POINTS * 3), (EYE_IRIS, 15)],
+            &[(EYE_CONTOUR, EYE_CONTOUR_POINTS * 3)],
         )?;
-        out.pop();
         let contour = out.pop().unwrap_or_default();
         Ok(EyeOutput { contour })
     }

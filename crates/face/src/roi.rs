@@ -58,6 +58,13 @@ impl Roi {
     }
 }
 
+/// The rotation (counter-clockwise on screen, [`Roi`]'s convention) that
+/// makes the line from `a` to `b` (image pixels) the crop's x axis.
+pub fn line_rotation(a: Vec2, b: Vec2) -> f32 {
+    let d = b - a;
+    (-d.y).atan2(d.x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,7 +14,7 @@ use crate::frame::Frame;
 use crate::mesh;
 use crate::models::{DETECTOR_SIZE, FaceModels, LANDMARK_SIZE};
 use crate::pose::{HeadPose, head_aligned, head_pose};
-use crate::roi::Roi;
+use crate::roi::{Roi, line_rotation};
 use glam::{Vec2, Vec3};
 use travatar_core::drive::arkit;
 
@@ -148,13 +148,6 @@ impl TrackedFace {
 /// A frame's result: a face, or why there is none.
 pub type Tracked = Result<TrackedFace, NoFace>;
 
-/// The rotation (counter-clockwise on screen, [`Roi`]'s convention) that
-/// makes the line from `a` to `b` (image pixels) the crop's x axis.
-fn line_rotation(a: Vec2, b: Vec2) -> f32 {
-    let d = b - a;
-    (-d.y).atan2(d.x)
-}
-
 /// The landmark region of a detection: turned by the eye line, centred on
 /// the box, `scale` times its longer side.
 pub fn roi_of_detection(d: &Detection, scale: f32) -> Roi {
@@ -258,13 +251,13 @@ impl Tracker {
 
     /// The opening of `eye` in `frame` (image pixels, in [`Eye::ring`]'s
     /// order), read by the eye model from the crop the face mesh's
-    /// `landmarks` give.
+    /// `landmarks` give ([`read_eye`]; `None` for a degenerate crop).
     pub fn eye(
         &mut self,
         frame: &Frame,
         landmarks: &[Vec3],
         eye: &Eye,
-    ) -> Result<[Vec2; 16], FaceError> {
+    ) -> Result<Option<[Vec2; 16]>, FaceError> {
         read_eye(&mut self.models, frame, landmarks, eye)
     }
 

@@ -132,7 +132,7 @@ fn the_pipeline_matches_the_reference_script() {
                 &eyes::eye_roi(&points, &eye),
                 &roi(&want["roi"]),
             );
-            let opening = t.eye(&frame, &points, &eye).unwrap();
+            let opening = t.eye(&frame, &points, &eye).unwrap().expect("a crop");
             let far = opening
                 .iter()
                 .zip(want["opening"].as_array().unwrap())

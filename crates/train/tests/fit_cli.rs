@@ -338,6 +338,23 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
         data.to_str().unwrap(),
         "--quiet",
     ]);
+    // A resume keeps the run's side.
+    let e = err(&[
+        "fit",
+        "--data",
+        data.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--out",
+        o,
+        "--iters",
+        "4",
+        "--resume",
+        "--encoder-res",
+        "64",
+        "--quiet",
+    ]);
+    assert!(e.contains("encodes 32-pixel views, not 64"), "{e}");
     // Not a power of two: refused, naming the field, and no run is written.
     let bad = tmp("run-enc-bad");
     let e = err(&[

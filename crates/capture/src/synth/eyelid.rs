@@ -24,7 +24,7 @@ use super::noise::smoothstep;
 use glam::Vec3;
 
 /// Half the width of an eye opening (mm, rest pose).
-pub const HALF_WIDTH: f32 = 12.5;
+const HALF_WIDTH: f32 = 12.5;
 
 /// Where the closure line lies, as a fraction of the opening's half-height
 /// below its centre (`EYE_L.y - 2.5` mm at the centre, the blendshape's lid

@@ -374,6 +374,15 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             info.config.lr
         );
     }
+    if let Some(res) = opts.encoder_res
+        && res != info.config.encoder_res
+    {
+        bail!(
+            "the run in {} encodes {}-pixel views, not {res}: a resume keeps the model (leave --encoder-res out)",
+            out.display(),
+            info.config.encoder_res
+        );
+    }
     if info.preset != opts.preset || info.variant != opts.variant.name() {
         bail!(
             "the run in {} is preset {} variant {}, not {} {}: resume it with the same --preset and --variant",
