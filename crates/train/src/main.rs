@@ -10,7 +10,7 @@ use travatar_train::eval::sheet::{SheetOptions, write_sheet};
 use travatar_train::eval::{EvalOptions, Subject, evaluate};
 use travatar_train::export::run::{ExportOptions, export_run};
 use travatar_train::expression::{ExpressionOptions, ExpressionSource, fit_expression};
-use travatar_train::model::ViewFrame;
+use travatar_train::model::{BaseScale, ViewFrame};
 use travatar_train::run::{L1Rays, ScheduleKind};
 
 /// `fit --view-frame`.
@@ -80,6 +80,11 @@ enum Command {
         /// >= 8; default: the preset's, 64 for small)
         #[arg(long)]
         encoder_res: Option<usize>,
+        /// A new run's primitive base scale: one for all (MVP's, `uniform`) or
+        /// shared out by the anchors' spacing on the template (`spacing`);
+        /// default uniform.
+        #[arg(long, value_enum)]
+        base_scale: Option<BaseScale>,
         /// The rays a new run's L1 compares: the sampled rays and the VGG/GAN
         /// patch's (all), or the sampled ones only.
         #[arg(long, value_enum, default_value_t = L1Rays::All)]
@@ -314,6 +319,7 @@ fn run() -> anyhow::Result<i32> {
             ambient_fade,
             ray_focus,
             encoder_res,
+            base_scale,
             l1_rays,
             view_frame,
             resume,
@@ -362,6 +368,7 @@ fn run() -> anyhow::Result<i32> {
                 ambient_fade,
                 ray_focus,
                 encoder_res,
+                base_scale,
                 l1_rays,
                 view_frame: match view_frame {
                     ViewFrameArg::Head => ViewFrame::Head,

@@ -373,6 +373,81 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
     assert!(!bad.join("run.json").exists());
 }
 
+/// The run.json of the run in `run`.
+fn run_json(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()
+}
+
+/// The transform decoder's `dscale` channels of the run in `run` at `z = 0`,
+/// and the spacing factors of its template's anchors (primitive order).
+fn dscale_and_factors(run: &Path) -> (Vec<glam::Vec3>, Vec<glam::Vec3>) {
+    use burn::prelude::*;
+    let device = Device::flex();
+    let fitted = travatar_train::run::fitted::open_fitted(run, None, &device).unwrap();
+    let mesh = travatar_core::mesh::load_gltf(&run.join("template.glb")).unwrap();
+    let layout =
+        travatar_core::primitives::PrimitiveLayout::new(&mesh, fitted.info.config.prim_grid())
+            .unwrap();
+    let factors = travatar_core::primitives::spacing_factors(&layout, &mesh.positions).unwrap();
+    let z = Tensor::<2>::zeros([1, fitted.info.config.z_dim], &device);
+    let out: Vec<f32> = fitted
+        .model
+        .transform
+        .forward(z)
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let n = factors.len();
+    assert_eq!(out.len(), 9 * n);
+    let dscale = (0..n)
+        .map(|p| glam::Vec3::new(out[6 * n + p], out[7 * n + p], out[8 * n + p]))
+        .collect();
+    (dscale, factors)
+}
+
+#[test]
+fn a_new_run_shares_the_base_scale_out_by_the_anchors_spacing_when_asked() {
+    let data = make_dataset(&tmp("data-bs"), 2, common::N_LIGHTS, false);
+    // One iteration inside the warmup: the geometry is as initialised.
+    let spaced = tmp("run-bs-spacing");
+    fit(
+        &data,
+        &spaced,
+        1,
+        &["--preview-every", "0", "--base-scale", "spacing"],
+    );
+    assert_eq!(run_json(&spaced)["base_scale"], "spacing");
+    let (dscale, factors) = dscale_and_factors(&spaced);
+    // The primitives' scale is base_scale(N) x the factor: dscale = ln f / 0.01.
+    for (d, f) in dscale.iter().zip(&factors) {
+        let want = glam::Vec3::new(f.x.ln(), f.y.ln(), f.z.ln()) * 100.0;
+        assert!(d.abs_diff_eq(want, 1e-3), "{d} vs {want}");
+    }
+    assert!(
+        factors.iter().any(|f| (f.x - 1.0).abs() > 0.05),
+        "the test template's texels differ in size: {factors:?}"
+    );
+    // The default is one scale for all.
+    let uniform = tmp("run-bs-uniform");
+    fit(&data, &uniform, 1, &["--preview-every", "0"]);
+    assert_eq!(run_json(&uniform)["base_scale"], "uniform");
+    assert!(
+        dscale_and_factors(&uniform)
+            .0
+            .iter()
+            .all(|d| *d == glam::Vec3::ZERO)
+    );
+    // A resume keeps the run's choice.
+    let mut resume = common::fit_args(&data, &spaced, "2");
+    resume.extend(["--resume", "--base-scale", "uniform"]);
+    let e = err(&resume);
+    assert!(
+        e.contains("started from the spacing base scale, not uniform"),
+        "{e}"
+    );
+}
+
 #[test]
 fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_env_warns_on_patterns() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);

@@ -443,3 +443,68 @@ fn a_head_frame_view_is_the_world_view_turned_by_the_encoders_rotation() {
     let plain = model.forward(x);
     assert!(rel_err(&values(plain.rgb), &b) > 1e-4);
 }
+
+/// The transform decoder's output of every `z` starts at the base-scale
+/// factors it is given (channels 6..9 = ln f / 0.01, the others 0), through
+/// the last stage's untied bias (8 x 8 grid) or the linear layer's (4 x 4);
+/// tied biases cannot hold them.
+#[test]
+fn the_base_scale_factors_start_in_the_transform_decoders_bias() {
+    use travatar_train::train::model_init::{init_base_scale, zero_pose_head};
+    let device = device().autodiff();
+    device.seed(9);
+    for k in [4, 8] {
+        let mut cfg = AvatarConfig::tiny();
+        cfg.n_prim = k * k;
+        let n = cfg.n_prim;
+        let model = zero_pose_head(
+            AvatarModelConfig::from_avatar(&cfg, 1)
+                .unwrap()
+                .init(&device),
+        );
+        let factors: Vec<glam::Vec3> = (0..n)
+            .map(|p| {
+                let t = p as f32 / n as f32;
+                glam::Vec3::new(0.25 + 3.75 * t, 1.0 / (0.5 + t), 1.3)
+            })
+            .collect();
+        let model = init_base_scale(model, &factors).unwrap();
+        let out = values(model.transform.forward(randn([2, cfg.z_dim], &device)));
+        for item in 0..2 {
+            let o = &out[item * 9 * n..(item + 1) * 9 * n];
+            assert!(o[..6 * n].iter().all(|v| *v == 0.0), "k = {k}");
+            for (p, f) in factors.iter().enumerate() {
+                for axis in 0..3 {
+                    let got = o[(6 + axis) * n + p];
+                    let want = 100.0 * f[axis].ln();
+                    assert!(
+                        (got - want).abs() < 1e-3,
+                        "k = {k}, {p}, {axis}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+        // The factors must be one per primitive.
+        let again = zero_pose_head(
+            AvatarModelConfig::from_avatar(&cfg, 1)
+                .unwrap()
+                .init(&device),
+        );
+        let e = init_base_scale(again, &factors[1..])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(&format!("expected 9 x {}", n - 1)), "{e}");
+    }
+    let mut tied = AvatarConfig::tiny();
+    tied.n_prim = 64;
+    tied.untied_bias = false;
+    let model = AvatarModelConfig::from_avatar(&tied, 1)
+        .unwrap()
+        .init(&device);
+    let e = init_base_scale(model, &[glam::Vec3::ONE; 64])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("untied"), "{e}");
+}

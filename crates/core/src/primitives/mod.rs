@@ -8,6 +8,8 @@
 //!    tangent frame `[t b n]` ([`frame`]: a proper rotation, `b = n x t`);
 //! 3. [`compose`] / [`compose_channels`] with the decoder's deltas and MVP's
 //!    constants ([`compose`](mod@compose): `dpos` in the model frame like MVP);
+//!    MVP's base scale is one for all primitives; [`spacing`] shares it out
+//!    by the anchors' spacing (a trainer's initial `dscale`);
 //! 4. [`Primitive::corners`], [`Primitive::aabb`] for the marcher's culling
 //!    ([`bounds`]).
 
@@ -15,6 +17,7 @@ pub mod bounds;
 pub mod compose;
 pub mod frame;
 pub mod layout;
+pub mod spacing;
 mod uv_grid;
 
 pub use bounds::{Aabb, aabb_of};
@@ -24,6 +27,7 @@ pub use compose::{
 };
 pub use frame::{MeshFrame, tangent_frame};
 pub use layout::{Anchor, PrimitiveLayout, texel_centre};
+pub use spacing::spacing_factors;
 
 use glam::{Mat3, Vec3};
 

@@ -32,7 +32,7 @@ pub use calibration::{ColorCalibration, ColorCalibrationConfig};
 pub use encoder::{MotionCode, MotionEncoder, MotionEncoderConfig};
 pub use mesh::{MeshDecoder, MeshDecoderConfig, apply_pose};
 pub use opacity::{OpacityDecoder, OpacityDecoderConfig};
-pub use transform::{TransformDecoder, TransformDecoderConfig};
+pub use transform::{BaseScale, TransformDecoder, TransformDecoderConfig};
 
 use burn::prelude::*;
 use travatar_core::config::AvatarConfig;

@@ -15,6 +15,40 @@ use super::layers::{GridDecoder, GridDecoderConfig};
 /// Output channels: dpos, drot, dscale.
 pub const TRANSFORM_CHANNELS: usize = 9;
 
+/// The primitives' base scale a new run starts from: the `dscale` channels'
+/// untied bias at initialisation (the decoder's output is zero otherwise).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseScale {
+    /// MVP's one scale for all, `2 floor(cbrt N)` (runs written before the
+    /// choice existed).
+    #[default]
+    Uniform,
+    /// Shared out by the anchors' spacing on the template
+    /// (`travatar_core::primitives::spacing`): denser texels, smaller boxes.
+    Spacing,
+}
+
+impl BaseScale {
+    /// The name `fit --base-scale` and run.json spell.
+    pub fn name(self) -> &'static str {
+        match self {
+            BaseScale::Uniform => "uniform",
+            BaseScale::Spacing => "spacing",
+        }
+    }
+}
+
 /// Configuration of [`TransformDecoder`].
 #[derive(Config, Debug)]
 pub struct TransformDecoderConfig {

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use travatar_core::config::AvatarConfig;
 
 use crate::checkpoint::DatasetFingerprint;
-use crate::model::ViewFrame;
+use crate::model::{BaseScale, ViewFrame};
 
 pub use ambient::AmbientFade;
 pub use fitted::{FittedRun, load_checkpoint, open_fitted};
@@ -176,6 +176,10 @@ pub struct RunInfo {
     /// written before it: world axes; new runs: the head's frame).
     #[serde(default)]
     pub view_frame: ViewFrame,
+    /// The primitives' base scale the run started from (absent in runs
+    /// written before the choice: uniform).
+    #[serde(default)]
+    pub base_scale: BaseScale,
     /// The fade of the appearance decoder's ambient term (absent in runs
     /// written before it: the term stays; [`ambient`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]

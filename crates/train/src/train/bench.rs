@@ -103,6 +103,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             ambient_fade: 0.0,
             ray_focus: sampling::DEFAULT_FOCUS_FRACTION,
             encoder_res: None,
+            base_scale: None,
             l1_rays: L1Rays::All,
             view_frame: ViewFrame::Head,
             resume,

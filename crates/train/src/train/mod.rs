@@ -56,6 +56,9 @@ pub use variant::Variant;
 /// Created-by string of files the trainer writes.
 pub const CREATED_BY: &str = concat!("travatar-train ", env!("CARGO_PKG_VERSION"));
 
+/// The base scale of a new run that does not choose one (`fit --base-scale`).
+pub const DEFAULT_BASE_SCALE: crate::model::BaseScale = crate::model::BaseScale::Uniform;
+
 /// Options of [`fit`].
 #[derive(Clone, Debug)]
 pub struct FitOptions {
@@ -89,6 +92,9 @@ pub struct FitOptions {
     pub ray_focus: f32,
     /// A new run's encoder view side instead of the preset's.
     pub encoder_res: Option<usize>,
+    /// A new run's primitive base scale instead of the default
+    /// ([`DEFAULT_BASE_SCALE`]).
+    pub base_scale: Option<crate::model::BaseScale>,
     /// The rays a new run's L1 compares.
     pub l1_rays: L1Rays,
     /// The frame of a new run's view direction.

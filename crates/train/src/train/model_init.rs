@@ -49,15 +49,75 @@ fn zero_linear(l: &mut burn::nn::Linear) {
 pub fn zero_pose_head(mut model: AvatarModel) -> AvatarModel {
     zero_linear(&mut model.encoder.pose);
     zero_linear(&mut model.mesh.fc3);
-    // The primitives start exactly on the template too (their deltas 0).
-    if let Some(up) = model.transform.net.ups.last_mut() {
-        up.conv.weight = up
-            .conv
-            .weight
-            .clone()
-            .map(|t| t.zeros_like().detach().require_grad());
+    // The primitives start exactly on the template too (their deltas 0):
+    // the last stage's weights (its untied bias starts at zero), or the
+    // linear layer that is the whole decoder of a 4 x 4 grid.
+    match model.transform.net.ups.last_mut() {
+        Some(up) => {
+            up.conv.weight = up
+                .conv
+                .weight
+                .clone()
+                .map(|t| t.zeros_like().detach().require_grad());
+        }
+        None => zero_linear(&mut model.transform.net.fc),
     }
     model
+}
+
+/// Starts the primitives at the per-axis base scale `factors` (one per
+/// primitive, on `base_scale(n_prim)`;
+/// `travatar_core::primitives::spacing_factors`): the transform decoder's
+/// `dscale` channels (6..9) start at `ln f / 0.01`, in its last layer's
+/// untied bias (its weights start at zero, [`zero_pose_head`]), or in the
+/// linear layer's bias for a 4 x 4 grid. Still trained. A decoder with
+/// tied biases cannot hold a value per primitive: an error.
+pub fn init_base_scale(mut model: AvatarModel, factors: &[Vec3]) -> anyhow::Result<AvatarModel> {
+    use travatar_core::primitives::compose::SCALE_DELTA_SCALE;
+    let n = factors.len();
+    let dscale: Vec<f32> = (0..3)
+        .flat_map(|axis| {
+            factors
+                .iter()
+                .map(move |f| f[axis].ln() / SCALE_DELTA_SCALE)
+        })
+        .collect();
+    // Writes channels 6..9 of a `[9 x n]` channel-major bias.
+    let with_dscale = |t: Tensor<1>| -> anyhow::Result<Tensor<1>> {
+        let device = t.device();
+        let mut v: Vec<f32> = t
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("the transform decoder's bias: {e:?}"))?;
+        anyhow::ensure!(
+            v.len() == 9 * n,
+            "the transform decoder's bias has {} values, expected 9 x {n} primitives",
+            v.len()
+        );
+        v[6 * n..].copy_from_slice(&dscale);
+        Ok(Tensor::from_data(TensorData::new(v, [9 * n]), &device))
+    };
+    match model.transform.net.ups.last_mut() {
+        Some(up) => {
+            let Some(b) = up.untied_bias.take() else {
+                anyhow::bail!(
+                    "a base scale per primitive needs the transform decoder's untied biases (the config's untied_bias)"
+                );
+            };
+            let [c, h, w] = b.dims();
+            let flat = with_dscale(b.val().reshape([c * h * w]))?;
+            up.untied_bias = Some(b.map(|_| flat.reshape([c, h, w]).detach().require_grad()));
+        }
+        None => {
+            let b = model.transform.net.fc.bias.take().ok_or_else(|| {
+                anyhow::anyhow!("a base scale per primitive needs the transform decoder's bias")
+            })?;
+            let flat = with_dscale(b.val())?;
+            model.transform.net.fc.bias = Some(b.map(|_| flat.detach().require_grad()));
+        }
+    }
+    Ok(model)
 }
 
 /// Starts every voxel at a density of about half a primitive's inverse

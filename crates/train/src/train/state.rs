@@ -9,13 +9,16 @@ use burn::prelude::*;
 use travatar_core::config::{AvatarConfig, LossWeights};
 use travatar_core::dataset::Dataset;
 use travatar_core::mesh::{Mesh, load_gltf, save_mesh};
+use travatar_core::primitives::{PrimitiveLayout, spacing_factors};
 
-use super::model_init::{init_opacity, materialised_on, template_tensor, zero_pose_head};
+use super::model_init::{
+    init_base_scale, init_opacity, materialised_on, template_tensor, zero_pose_head,
+};
 use super::teacher;
-use super::{CREATED_BY, FitOptions, Variant, init};
+use super::{CREATED_BY, DEFAULT_BASE_SCALE, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
-use crate::model::{AvatarModel, AvatarModelConfig};
+use crate::model::{AvatarModel, AvatarModelConfig, BaseScale};
 use crate::run::{
     AmbientFade, LrSchedule, RUN_VERSION, RaySampling, RunInfo, RunLock, ScheduleKind, TwoStage,
     files, load_checkpoint, remove_stale_temp_files,
@@ -232,13 +235,14 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         },
         sampling: RaySampling::new(opts.ray_focus, opts.l1_rays),
         view_frame: opts.view_frame,
+        base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     info.save(out)?;
     let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
     let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
-    let model = initial_model(&mc, config.n_prim, &tv, opts.seed, device);
+    let model = initial_model(&mc, &info, &placed.mesh, &tv, device)?;
 
     Ok(RunState {
         info,
@@ -251,22 +255,30 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     })
 }
 
-/// A new run's model: initialised on the CPU (flex) from `seed`, then moved
-/// to `device`, so that a run starts from the same weights on every device
-/// (each backend draws its own random numbers). The CPU's random stream
-/// goes on to the GAN's discriminator ([`Objective::new`](super::objective::Objective::new)).
+/// A new run's model: initialised on the CPU (flex) from the run's seed,
+/// then moved to `device`, so that a run starts from the same weights on
+/// every device (each backend draws its own random numbers). The CPU's
+/// random stream goes on to the GAN's discriminator
+/// ([`Objective::new`](super::objective::Objective::new)). `mesh` is the
+/// placed template and `template` its vertices in model units.
 fn initial_model(
     mc: &AvatarModelConfig,
-    n_prim: usize,
+    info: &RunInfo,
+    mesh: &Mesh,
     template: &[glam::Vec3],
-    seed: u64,
     device: &Device,
-) -> AvatarModel {
+) -> Result<AvatarModel> {
     let cpu = Device::flex().autodiff();
-    cpu.seed(seed);
-    let model = init_opacity(zero_pose_head(mc.init(&cpu)), n_prim)
+    cpu.seed(info.seed);
+    let n_prim = info.config.n_prim;
+    let mut model = init_opacity(zero_pose_head(mc.init(&cpu)), n_prim)
         .with_template(template_tensor(template, &cpu));
-    materialised_on(model, device)
+    if info.base_scale == BaseScale::Spacing {
+        let layout = PrimitiveLayout::new(mesh, info.config.prim_grid())?;
+        let factors = spacing_factors(&layout, template)?;
+        model = init_base_scale(model, &factors)?;
+    }
+    Ok(materialised_on(model, device))
 }
 
 /// A new run's `nl-ts` second stage: its teacher opened and checked
@@ -327,7 +339,7 @@ fn restart_run(
     let mc = AvatarModelConfig::from_avatar(&info.config, ds.rig().cameras.len())?;
     let origin = glam::DVec3::from_array(info.template.origin);
     let tv = init::model_units(&template, origin, info.config.volradius_mm);
-    let model = initial_model(&mc, info.config.n_prim, &tv, info.seed, device);
+    let model = initial_model(&mc, &info, &template, &tv, device)?;
     Ok(RunState {
         info,
         template,
@@ -381,6 +393,16 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             "the run in {} encodes {}-pixel views, not {res}: a resume keeps the model (leave --encoder-res out)",
             out.display(),
             info.config.encoder_res
+        );
+    }
+    if let Some(b) = opts.base_scale
+        && b != info.base_scale
+    {
+        bail!(
+            "the run in {} started from the {} base scale, not {}: a resume keeps the model (leave --base-scale out)",
+            out.display(),
+            info.base_scale.name(),
+            b.name()
         );
     }
     if info.preset != opts.preset || info.variant != opts.variant.name() {
