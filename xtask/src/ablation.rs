@@ -202,13 +202,18 @@ fn train_all(o: &Options, data: &Path, data_env: &Path, logs: &Path) -> Result<(
     Ok(())
 }
 
-/// One row of the table.
+/// One row of the table: foreground (head) figures, the whole image's beside them.
 struct Row {
     name: &'static str,
     iteration: u64,
+    /// Relight foreground MAE, PSNR, SSIM.
     relight: [f64; 3],
+    /// Relight foreground MAE per map.
     maps: Vec<f64>,
+    /// Novel-view foreground SSIM.
     novel_ssim: f64,
+    /// Relight MAE and novel-view SSIM of the whole image.
+    whole: [f64; 2],
 }
 
 fn read_row(name: &'static str, path: &Path) -> Result<Row> {
@@ -216,42 +221,45 @@ fn read_row(name: &'static str, path: &Path) -> Result<Row> {
         &std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?,
     )
     .with_context(|| format!("{}: not the JSON of travatar-train eval", path.display()))?;
-    let num = |split: &str, key: &str| -> Result<f64> {
-        v["splits"][split][key]
+    let num = |split: &str, keys: &[&str]| -> Result<f64> {
+        keys.iter()
+            .fold(&v["splits"][split], |node, k| &node[k])
             .as_f64()
-            .with_context(|| format!("{}: no splits.{split}.{key}", path.display()))
+            .with_context(|| format!("{}: no splits.{split}.{}", path.display(), keys.join(".")))
     };
+    let fg = |split: &str, key: &str| num(split, &["foreground", key]);
     Ok(Row {
         name,
         iteration: v["iteration"].as_u64().unwrap_or(0),
         relight: [
-            num("relight", "mae")?,
-            num("relight", "psnr")?,
-            num("relight", "ssim")?,
+            fg("relight", "mae")?,
+            fg("relight", "psnr")?,
+            fg("relight", "ssim")?,
         ],
         maps: MAPS
             .iter()
-            .map(|m| num(&format!("relight:{m}"), "mae"))
+            .map(|m| fg(&format!("relight:{m}"), "mae"))
             .collect::<Result<_>>()?,
-        novel_ssim: num("novel_view", "ssim")?,
+        novel_ssim: fg("novel_view", "ssim")?,
+        whole: [num("relight", &["mae"])?, num("novel_view", &["ssim"])?],
     })
 }
 
 /// The table as Markdown.
 fn markdown(rows: &[Row], o: &Options) -> String {
     let mut s = format!(
-        "Relighting the held-out expressions under {} (synthetic subject, `{}` preset, {} iterations each; MAE in 0..255, whole images)\n\n",
+        "Relighting the held-out expressions under {} (synthetic subject, `{}` preset, {} iterations each; MAE in 0..255, on the head: the foreground of `travatar-train eval`, with the whole image's relight MAE and novel-view SSIM at the end)\n\n",
         MAPS.join(", "),
         o.preset,
         o.iters
     );
-    s.push_str("| variant | relight MAE | PSNR | SSIM |");
+    s.push_str("| variant | relight fg MAE | fg PSNR | fg SSIM |");
     for m in MAPS {
-        s.push_str(&format!(" MAE {m} |"));
+        s.push_str(&format!(" fg MAE {m} |"));
     }
-    s.push_str(" novel-view SSIM | iterations |\n|---|---|---|---|");
+    s.push_str(" novel-view fg SSIM | relight MAE (whole) | novel-view SSIM (whole) | iterations |\n|---|---|---|---|");
     s.push_str(&"---|".repeat(MAPS.len()));
-    s.push_str("---|---|\n");
+    s.push_str("---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
             "| {} | {:.2} | {:.2} | {:.3} |",
@@ -260,7 +268,10 @@ fn markdown(rows: &[Row], o: &Options) -> String {
         for m in &r.maps {
             s.push_str(&format!(" {m:.2} |"));
         }
-        s.push_str(&format!(" {:.3} | {} |\n", r.novel_ssim, r.iteration));
+        s.push_str(&format!(
+            " {:.3} | {:.2} | {:.3} | {} |\n",
+            r.novel_ssim, r.whole[0], r.whole[1], r.iteration
+        ));
     }
     s
 }
