@@ -49,6 +49,7 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
         "past the fade the term is gone"
     );
 
+    let bad = tmp("run-light-bad");
     let e = err(&[
         "fit",
         "--data",
@@ -56,10 +57,13 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
         "--preset",
         "tiny",
         "--out",
-        tmp("run-light-bad").to_str().unwrap(),
+        bad.to_str().unwrap(),
         "--ambient-fade",
         "1.5",
         "--quiet",
     ]);
     assert!(e.contains("--ambient-fade 1.5"), "{e}");
+    // A run that cannot start leaves nothing behind: the folder takes a new one.
+    assert!(!bad.join("template.glb").exists() && !bad.join("run.json").exists());
+    fit(&data, &bad, 1, &["--preview-every", "0"]);
 }

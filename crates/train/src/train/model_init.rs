@@ -1,6 +1,7 @@
 //! The model of a new run before its first step: the fitted template as its
 //! constant, the pose head and output layers zeroed so the decoded mesh and
-//! primitives start exactly on the template, the voxels a visible shell.
+//! primitives start exactly on the template, the primitives' base scale
+//! (one for all, or per primitive), the voxels a visible shell.
 
 use burn::module::{ModuleVisitor, Param};
 use burn::prelude::*;

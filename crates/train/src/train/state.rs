@@ -212,7 +212,6 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     let front = ds.rig().camera(&encoder[0]).unwrap();
     let placed = init::place_template(ds, mesh, source, front)?;
     config.radiance_per_light = init::radiance_per_light(ds, &train)?;
-    save_mesh(&placed.mesh, &out.join(files::TEMPLATE))?;
     let info = RunInfo {
         version: RUN_VERSION,
         preset: opts.preset.clone(),
@@ -239,10 +238,12 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
-    info.save(out)?;
+    // The model before the run's files: a run that cannot start leaves none.
     let mc = AvatarModelConfig::from_avatar(&config, ds.rig().cameras.len())?;
     let tv = init::model_units(&placed.mesh, placed.origin, config.volradius_mm);
     let model = initial_model(&mc, &info, &placed.mesh, &tv, device)?;
+    save_mesh(&placed.mesh, &out.join(files::TEMPLATE))?;
+    info.save(out)?;
 
     Ok(RunState {
         info,
