@@ -325,9 +325,11 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
         2,
         &["--preview-every", "0", "--encoder-res", "32"],
     );
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
-    assert_eq!(info["config"]["encoder_res"], 32, "the tiny preset's is 16");
+    assert_eq!(
+        run_json(&out)["config"]["encoder_res"],
+        32,
+        "the tiny preset's is 16"
+    );
     // Eval encodes at the run's side.
     let o = out.to_str().unwrap();
     ok(&[
@@ -339,36 +341,15 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
         "--quiet",
     ]);
     // A resume keeps the run's side.
-    let e = err(&[
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        o,
-        "--iters",
-        "4",
-        "--resume",
-        "--encoder-res",
-        "64",
-        "--quiet",
-    ]);
+    let mut resume = common::fit_args(&data, &out, "4");
+    resume.extend(["--resume", "--encoder-res", "64"]);
+    let e = err(&resume);
     assert!(e.contains("encodes 32-pixel views, not 64"), "{e}");
     // Not a power of two: refused, naming the field, and no run is written.
     let bad = tmp("run-enc-bad");
-    let e = err(&[
-        "fit",
-        "--data",
-        data.to_str().unwrap(),
-        "--preset",
-        "tiny",
-        "--out",
-        bad.to_str().unwrap(),
-        "--encoder-res",
-        "48",
-        "--quiet",
-    ]);
+    let mut args = common::fit_args(&data, &bad, "1");
+    args.extend(["--encoder-res", "48"]);
+    let e = err(&args);
     assert!(e.contains("encoder_res = 48"), "{e}");
     assert!(!bad.join("run.json").exists());
 }

@@ -42,16 +42,26 @@ pub struct MeshFrame {
 /// Below this squared length a direction is treated as undefined.
 const TINY: f32 = 1e-24;
 
+/// The UV Jacobian `(dp/du, dp/dv)` of triangle `(p0, p1, p2)` whose UV
+/// edges are `uv01 = uv1 - uv0` and `uv02 = uv2 - uv0`, or `None` where the
+/// UV image is degenerate (the module docs' formula for `t`; `dp/dv` is its
+/// counterpart).
+pub fn uv_jacobian(p0: Vec3, p1: Vec3, p2: Vec3, uv01: Vec2, uv02: Vec2) -> Option<(Vec3, Vec3)> {
+    let (v01, v02) = (p1 - p0, p2 - p0);
+    let det = uv01.x * uv02.y - uv01.y * uv02.x;
+    (det != 0.0 && det.is_finite()).then(|| {
+        (
+            (v01 * uv02.y - v02 * uv01.y) / det,
+            (v02 * uv01.x - v01 * uv02.x) / det,
+        )
+    })
+}
+
 /// The tangent frame `[t b n]` of triangle `(p0, p1, p2)` whose UV edges are
 /// `uv01 = uv1 - uv0` and `uv02 = uv2 - uv0` (see the module docs).
 pub fn tangent_frame(p0: Vec3, p1: Vec3, p2: Vec3, uv01: Vec2, uv02: Vec2) -> Mat3 {
     let (v01, v02) = (p1 - p0, p2 - p0);
-    let det = uv01.x * uv02.y - uv01.y * uv02.x;
-    let mut t = if det != 0.0 && det.is_finite() {
-        (v01 * uv02.y - v02 * uv01.y) / det
-    } else {
-        Vec3::ZERO
-    };
+    let mut t = uv_jacobian(p0, p1, p2, uv01, uv02).map_or(Vec3::ZERO, |(du, _)| du);
     if t.length_squared() <= TINY || !t.is_finite() {
         t = v01;
     }

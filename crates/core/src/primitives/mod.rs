@@ -25,7 +25,7 @@ pub use compose::{
     DposFrame, base_scale, compose, compose_channels, compose_posed, integer_cbrt, rodrigues,
     rodrigues_backward,
 };
-pub use frame::{MeshFrame, tangent_frame};
+pub use frame::{MeshFrame, tangent_frame, uv_jacobian};
 pub use layout::{Anchor, PrimitiveLayout, texel_centre};
 pub use spacing::spacing_factors;
 

@@ -8,8 +8,9 @@
 //! Here each primitive's box follows the patch of surface its texel covers:
 //! at the anchor, the texel is the parallelogram spanned by
 //! `a = (dp/du) / k` and `b = (dp/dv) / k` (the anchor triangle's UV
-//! Jacobian), which measures `s_x = |a|` along the primitive's local x axis
-//! (the tangent `t`, along `a`) and `s_y = |a x b| / |a|` along its y axis
+//! Jacobian, [`uv_jacobian`]), which measures
+//! `s_x = |a|` along the primitive's local x axis (the tangent `t`, along
+//! `a`) and `s_y = |a x b| / |a|` along its y axis
 //! (perpendicular to `a` in the surface); along the normal the box takes
 //! their geometric mean `s_z = sqrt(s_x s_y)`.
 //!
@@ -20,6 +21,7 @@
 //! factor is clamped to `[1 / MAX_FACTOR, MAX_FACTOR]`; a primitive whose
 //! anchor triangle is degenerate in 3-D keeps factor 1.
 
+use super::frame::uv_jacobian;
 use super::layout::PrimitiveLayout;
 use crate::{Error, Result};
 use glam::Vec3;
@@ -30,15 +32,8 @@ pub const MAX_FACTOR: f32 = 4.0;
 /// The texel's extent `(s_x, s_y)` at one anchor (module docs), or `None`
 /// where the anchor triangle's 3-D or UV image is degenerate.
 fn texel_extent(p: [Vec3; 3], uv_edges: [glam::Vec2; 2], k: usize) -> Option<(f32, f32)> {
-    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
-    let [d1, d2] = uv_edges;
-    let det = d1.x * d2.y - d1.y * d2.x;
-    if det == 0.0 || !det.is_finite() {
-        return None;
-    }
-    let k = k as f32;
-    let a = (e1 * d2.y - e2 * d1.y) / det / k;
-    let b = (e2 * d1.x - e1 * d2.x) / det / k;
+    let (du, dv) = uv_jacobian(p[0], p[1], p[2], uv_edges[0], uv_edges[1])?;
+    let (a, b) = (du / k as f32, dv / k as f32);
     let sx = a.length();
     let sy = a.cross(b).length() / sx;
     (sx.is_finite() && sy.is_finite() && sx > 0.0 && sy > 0.0).then_some((sx, sy))
