@@ -158,7 +158,9 @@ pub struct AvatarConfig {
     pub lr: f64,
     /// Rays sampled per image per step.
     pub rays_per_image: usize,
-    /// Images (frame, camera pairs) per step.
+    /// Frames decoded per step, each rendered from one training camera
+    /// (images per step) unless the run renders several views of each
+    /// (the trainer's `run.json` `views_per_frame`).
     pub batch_size: usize,
     /// The capture's mean radiance per unit of mean light intensity, which
     /// scales the appearance decoder's output so that its networks work with

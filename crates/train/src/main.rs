@@ -89,6 +89,12 @@ enum Command {
         /// patch's (all), or the sampled ones only.
         #[arg(long, value_enum, default_value_t = L1Rays::All)]
         l1_rays: L1Rays,
+        /// Training cameras a new run renders per decoded frame: the encoder,
+        /// mesh, transform and opacity decoders run once per frame, the
+        /// appearance decoder per view (default 1; a step then has the
+        /// preset's batch size in frames times this many images).
+        #[arg(long)]
+        views_per_frame: Option<usize>,
         /// The frame of a new run's view direction for the appearance decoder:
         /// the head's (as a package's view_dir, what the plugin gives) or
         /// world axes (runs before this option).
@@ -321,6 +327,7 @@ fn run() -> anyhow::Result<i32> {
             encoder_res,
             base_scale,
             l1_rays,
+            views_per_frame,
             view_frame,
             resume,
             skip_non_finite,
@@ -370,6 +377,7 @@ fn run() -> anyhow::Result<i32> {
                 encoder_res,
                 base_scale,
                 l1_rays,
+                views_per_frame,
                 view_frame: match view_frame {
                     ViewFrameArg::Head => ViewFrame::Head,
                     ViewFrameArg::World => ViewFrame::World,

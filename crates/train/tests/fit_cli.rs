@@ -430,6 +430,86 @@ fn a_new_run_shares_the_base_scale_out_by_the_anchors_spacing_when_asked() {
 }
 
 #[test]
+fn a_run_with_several_views_per_frame_resumes_exactly_and_keeps_its_choice() {
+    let data = make_dataset(&tmp("data-vpf"), 3, common::N_LIGHTS, false);
+    let whole = tmp("run-vpf-whole");
+    let parts = tmp("run-vpf-parts");
+    // Past the warm-up, so the shared decoders learn from every view; the
+    // patches switch the GAN term on.
+    let args = [
+        "--views-per-frame",
+        "3",
+        "--warmup",
+        "2",
+        "--patch",
+        "8",
+        "--preview-every",
+        "0",
+        "--lr-decay-iters",
+        "8",
+    ];
+    fit(&data, &whole, 8, &args);
+    assert_eq!(run_json(&whole)["views_per_frame"], 3);
+    fit(&data, &parts, 5, &args);
+    let mut resume = args.to_vec();
+    resume.push("--resume");
+    fit(&data, &parts, 8, &resume);
+    let a = csv_rows(&whole);
+    assert_eq!(a.len(), 9);
+    assert_eq!(a, csv_rows(&parts), "the resumed run's losses differ");
+    // Three views of each of the tiny preset's two frames: six images.
+    let timing = std::fs::read_to_string(whole.join("timing.csv")).unwrap();
+    let row: Vec<f64> = timing
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let rays = row[2] * row[1];
+    let want = 6.0 * 64.0;
+    assert!(
+        (rays - want).abs() < 1e-6 * want,
+        "{rays} rays a step, expected {want}"
+    );
+    // Not the one-view run.
+    let one = tmp("run-vpf-one");
+    let mut single = args.to_vec();
+    single[1] = "1";
+    fit(&data, &one, 8, &single);
+    assert_ne!(csv_rows(&one), a);
+    // The run evaluates.
+    ok(&[
+        "eval",
+        "--run",
+        whole.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--quiet",
+    ]);
+    // A resume keeps the run's views; more views than training cameras, or
+    // none, are refused before a run is written.
+    let mut other = common::fit_args(&data, &parts, "9");
+    other.extend(["--resume", "--views-per-frame", "2"]);
+    let e = err(&other);
+    assert!(
+        e.contains("renders 3 views per decoded frame, not 2"),
+        "{e}"
+    );
+    for n in ["6", "0"] {
+        let bad = tmp(&format!("run-vpf-bad{n}"));
+        let mut a = common::fit_args(&data, &bad, "1");
+        a.extend(["--views-per-frame", n]);
+        let e = err(&a);
+        assert!(
+            e.contains(&format!("--views-per-frame {n}: expected 1 to 5")),
+            "{e}"
+        );
+        assert!(!bad.join("run.json").exists());
+    }
+}
+
+#[test]
 fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_env_warns_on_patterns() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
     let out = tmp("run-lcl");

@@ -508,3 +508,84 @@ fn the_base_scale_factors_start_in_the_transform_decoders_bias() {
         .to_string();
     assert!(e.contains("untied"), "{e}");
 }
+
+/// `forward_views` decodes each frame once and renders it for each of its
+/// views: its outputs and the gradients they send back to the frame's
+/// encoder views are those of `forward` on the frame's inputs repeated per
+/// image.
+#[test]
+fn several_views_of_a_frame_share_its_decode() {
+    let device = device().autodiff();
+    device.seed(4);
+    let cfg = AvatarConfig::tiny();
+    let model = AvatarModelConfig::from_avatar(&cfg, 1)
+        .unwrap()
+        .init(&device);
+    let (f, v) = (2, 3);
+    let res = cfg.encoder_res;
+    let per_image = inputs(&cfg, f * v, &device);
+    let views = randn([f, 3, res, res], &device).require_grad();
+    let eps = randn([f, cfg.z_dim], &device);
+    let rows =
+        || Tensor::<1, Int>::from_data(TensorData::new(vec![0i64, 0, 0, 1, 1, 1], [6]), &device);
+    let shared = model.forward_views(
+        AvatarInputs {
+            view_frame: ViewFrame::Head,
+            views: views.clone(),
+            eps: Some(eps.clone()),
+            ..per_image.clone()
+        },
+        v,
+    );
+    let each = model.forward(AvatarInputs {
+        view_frame: ViewFrame::Head,
+        views: views.clone().select(0, rows()),
+        eps: Some(eps.select(0, rows())),
+        ..per_image
+    });
+    let pairs = [
+        (
+            shared.vertices.clone().flatten::<1>(0, 2),
+            each.vertices.clone().flatten::<1>(0, 2),
+        ),
+        (
+            shared.transforms.clone().flatten(0, 2),
+            each.transforms.clone().flatten(0, 2),
+        ),
+        (
+            shared.opacity.clone().flatten(0, 2),
+            each.opacity.clone().flatten(0, 2),
+        ),
+        (
+            shared.rgb.clone().flatten(0, 2),
+            each.rgb.clone().flatten(0, 2),
+        ),
+        (
+            shared.motion.rotation.clone().flatten(0, 2),
+            each.motion.rotation.clone().flatten(0, 2),
+        ),
+        (shared.z.clone().flatten(0, 1), each.z.clone().flatten(0, 1)),
+        (
+            shared.motion.mu.clone().flatten(0, 1),
+            each.motion.mu.clone().flatten(0, 1),
+        ),
+    ];
+    for (k, (a, b)) in pairs.into_iter().enumerate() {
+        let (a, b) = (values(a), values(b));
+        assert_eq!(a.len(), b.len(), "output {k}");
+        assert!(rel_err(&a, &b) < 1e-6, "output {k}: {}", rel_err(&a, &b));
+    }
+    // The views of a frame share its geometry, not its colour.
+    let opacity = values(shared.opacity.clone());
+    let rgb = values(shared.rgb.clone());
+    let (no, nc) = (opacity.len() / 6, rgb.len() / 6);
+    assert_eq!(opacity[..no], opacity[no..2 * no]);
+    assert_ne!(rgb[..nc], rgb[nc..2 * nc]);
+    let loss = |o: &AvatarOutputs| {
+        o.rgb.clone().sum() + o.opacity.clone().sum() + o.vertices.clone().sum()
+    };
+    let ga = values(views.grad(&loss(&shared).backward()).unwrap());
+    let gb = values(views.grad(&loss(&each).backward()).unwrap());
+    assert!(ga.iter().any(|g| *g != 0.0));
+    assert!(rel_err(&ga, &gb) < 1e-5, "{}", rel_err(&ga, &gb));
+}

@@ -74,6 +74,7 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
     let targets = |scale: f32| {
         teacher.targets(
             Tensor::from_data(TensorData::new(views.clone(), [1, 3, res, res]), &device),
+            1,
             Tensor::from_data(
                 TensorData::new(light.iter().map(|v| v * scale).collect(), [1, n]),
                 &device,

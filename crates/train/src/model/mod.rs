@@ -237,6 +237,29 @@ impl AvatarModel {
 
     /// Encodes the views, samples (or takes the mean of) `z` and decodes.
     pub fn forward(&self, inputs: AvatarInputs) -> AvatarOutputs {
+        self.forward_views(inputs, 1)
+    }
+
+    /// [`AvatarModel::forward`] for frames each seen by `views_per_frame`
+    /// cameras: `inputs.views` and `inputs.eps` hold one row per frame
+    /// (`F`), `inputs.light` and `inputs.view_dir` one per image (`B = F
+    /// views_per_frame`, a frame's images consecutive). The encoder, mesh,
+    /// transform and opacity decoders run once per frame; only the
+    /// appearance decoder, the one that sees the view, runs per image. The
+    /// outputs hold one row per image (a frame's shared rows repeated), so
+    /// the marcher and the losses read them as [`AvatarModel::forward`]'s;
+    /// the repeats' gradients sum into the frame's decode.
+    ///
+    /// # Panics
+    /// If `views_per_frame` is 0 or the row counts do not match.
+    pub fn forward_views(&self, inputs: AvatarInputs, views_per_frame: usize) -> AvatarOutputs {
+        let v = views_per_frame;
+        let [f, ..] = inputs.views.dims();
+        let [b, _] = inputs.view_dir.dims();
+        assert!(
+            v > 0 && b == f * v,
+            "{b} images are not {f} frames x {v} views"
+        );
         let motion = self.encoder.forward(inputs.views);
         let z = encoder::reparameterize(motion.mu.clone(), motion.logstd.clone(), inputs.eps);
         let dv = self.mesh.forward(z.clone());
@@ -246,10 +269,25 @@ impl AvatarModel {
             motion.rotation.clone(),
             motion.translation.clone(),
         );
+        let transforms = flat(self.transform.forward(z.clone()));
+        let opacity = flat(self.opacity.forward(z.clone()));
+        // Every shared row once per view of its frame.
+        let (motion, z, vertices, transforms, opacity) = (
+            MotionCode {
+                rotation: repeat_rows(motion.rotation, v),
+                translation: repeat_rows(motion.translation, v),
+                mu: repeat_rows(motion.mu, v),
+                logstd: repeat_rows(motion.logstd, v),
+            },
+            repeat_rows(z, v),
+            repeat_rows(vertices, v),
+            repeat_rows(transforms, v),
+            repeat_rows(opacity, v),
+        );
         let view_dir = inputs
             .view_frame
             .decoder_view(inputs.view_dir, motion.rotation.clone());
-        let (transforms, opacity, rgb) = self.decode(z.clone(), inputs.light, view_dir);
+        let rgb = self.decode_rgb(z.clone(), inputs.light, view_dir);
         AvatarOutputs {
             vertices,
             motion,
@@ -268,16 +306,40 @@ impl AvatarModel {
         light: LightInput,
         view_dir: Tensor<2>,
     ) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
-        let flat = |t: Tensor<4>| {
-            let [b, c, k, _] = t.dims();
-            t.reshape([b, c, k * k])
-        };
         let transforms = flat(self.transform.forward(z.clone()));
         let opacity = flat(self.opacity.forward(z.clone()));
-        let rgb = flat(match light {
-            LightInput::Grey(l) => self.appearance.forward(z, l, view_dir),
-            LightInput::Rgb(l) => self.appearance.forward_rgb_light(z, l, view_dir),
-        });
+        let rgb = self.decode_rgb(z, light, view_dir);
         (transforms, opacity, rgb)
     }
+
+    /// The appearance decoder alone: `rgb [B, 3 m^3, n_prim]`.
+    fn decode_rgb(&self, z: Tensor<2>, light: LightInput, view_dir: Tensor<2>) -> Tensor<3> {
+        flat(match light {
+            LightInput::Grey(l) => self.appearance.forward(z, l, view_dir),
+            LightInput::Rgb(l) => self.appearance.forward_rgb_light(z, l, view_dir),
+        })
+    }
+}
+
+/// A decoder's `[B, C, k, k]` grid as `[B, C, k k]`.
+fn flat(t: Tensor<4>) -> Tensor<3> {
+    let [b, c, k, _] = t.dims();
+    t.reshape([b, c, k * k])
+}
+
+/// Each row (dimension 0) of `t` `times` times in a row: `[F, ..] -> [F
+/// times, ..]` (`t` itself when `times` is 1).
+fn repeat_rows<const D: usize>(t: Tensor<D>, times: usize) -> Tensor<D> {
+    if times == 1 {
+        return t;
+    }
+    let f = t.dims()[0];
+    let rows: Vec<i64> = (0..f as i64)
+        .flat_map(|r| std::iter::repeat_n(r, times))
+        .collect();
+    let device = t.device();
+    t.select(
+        0,
+        Tensor::<1, Int>::from_data(TensorData::new(rows, [f * times]), &device),
+    )
 }

@@ -180,6 +180,11 @@ pub struct RunInfo {
     /// written before the choice: uniform).
     #[serde(default)]
     pub base_scale: BaseScale,
+    /// Training cameras rendered per decoded frame (absent in runs written
+    /// before the option: 1). A step decodes `config.batch_size` frames
+    /// and renders each from this many cameras (`fit --views-per-frame`).
+    #[serde(default = "one_view")]
+    pub views_per_frame: usize,
     /// The fade of the appearance decoder's ambient term (absent in runs
     /// written before it: the term stays; [`ambient`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -201,6 +206,10 @@ pub struct DeviceUse {
 
 /// Current version of run.json.
 pub const RUN_VERSION: u32 = 1;
+
+fn one_view() -> usize {
+    1
+}
 
 impl RunInfo {
     /// Reads `RUN/run.json`.

@@ -105,6 +105,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             encoder_res: None,
             base_scale: None,
             l1_rays: L1Rays::All,
+            views_per_frame: None,
             view_frame: ViewFrame::Head,
             resume,
             teacher: None,

@@ -36,7 +36,9 @@ const VIEW_CACHE: usize = 4096;
 /// One step's host inputs.
 #[derive(Debug)]
 pub struct HostBatch {
-    /// The encoder's three views per batch item, `[B, 3, res, res]` flat.
+    /// The encoder's three views per decoded frame, `[F, 3, res, res]`
+    /// flat (one frame per batch item unless the run renders several views
+    /// of each).
     pub views: Vec<f32>,
     /// The sampled rays (and patches), their targets and plates.
     pub rays: RayBatch,
@@ -61,6 +63,8 @@ pub struct HostSource {
     pub origin: Vec3,
     /// How rays are drawn.
     pub sampling: RaySampling,
+    /// Consecutive batch items that are views of one decoded frame.
+    pub views_per_frame: usize,
     /// Encoder views per frame.
     views: Mutex<HashMap<u64, Arc<Vec<f32>>>>,
 }
@@ -90,8 +94,17 @@ impl HostSource {
             patch,
             origin,
             sampling,
+            views_per_frame: 1,
             views: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// The same source for batches whose frames are each seen by
+    /// `views_per_frame` consecutive items (the encoder's views once per
+    /// frame).
+    pub fn with_views_per_frame(mut self, views_per_frame: usize) -> HostSource {
+        self.views_per_frame = views_per_frame.max(1);
+        self
     }
 
     /// The host inputs of `batch`.
@@ -99,8 +112,9 @@ impl HostSource {
     /// # Errors
     /// When an image cannot be read or a patch does not fit its camera.
     pub fn prepare(&self, batch: &Batch) -> Result<HostBatch> {
-        let mut views = Vec::with_capacity(batch.items.len() * 3 * self.res * self.res);
-        for it in &batch.items {
+        let frames = batch.items.len() / self.views_per_frame;
+        let mut views = Vec::with_capacity(frames * 3 * self.res * self.res);
+        for it in batch.items.iter().step_by(self.views_per_frame) {
             views.extend_from_slice(&self.views(self.frames[it.frame])?);
         }
         let rays = self.rays(batch).context("sampling the batch's rays")?;

@@ -97,6 +97,9 @@ pub struct FitOptions {
     pub base_scale: Option<crate::model::BaseScale>,
     /// The rays a new run's L1 compares.
     pub l1_rays: L1Rays,
+    /// A new run's training cameras per decoded frame (`None`: 1; a resume
+    /// must give the run's or none).
+    pub views_per_frame: Option<usize>,
     /// The frame of a new run's view direction.
     pub view_frame: crate::model::ViewFrame,
     /// Continue the run in `out`.
@@ -221,11 +224,12 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         .iter()
         .map(|n| ds.rig().cameras.iter().position(|c| &c.name == n).unwrap())
         .collect();
-    let sampler = sampler::Sampler::new(
+    let sampler = sampler::Sampler::with_views(
         info.seed,
         ds.frames().len(),
         cams,
         info.config.batch_size,
+        info.views_per_frame,
         info.config.z_dim,
     );
     let total = opts.iters;
@@ -252,7 +256,8 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         burn::module::list_param_ids(&model.background),
     ]
     .concat();
-    let rays_per_it = (info.config.batch_size * info.config.rays_per_image) as f64;
+    let rays_per_it =
+        (info.config.batch_size * info.views_per_frame * info.config.rays_per_image) as f64;
     let t0 = Instant::now();
     let mut last = Vec::new();
     let mut it = iteration;

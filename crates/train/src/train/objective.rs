@@ -106,6 +106,8 @@ pub struct Objective {
     sampling: RaySampling,
     /// The frame of the view direction (run.json).
     view_frame: ViewFrame,
+    /// Consecutive batch items that are views of one decoded frame (run.json).
+    views_per_frame: usize,
     /// Raw radiance to the recorded 0..255 units (255 x the training
     /// cameras' mean gain), for the lighting-consistency term.
     radiance_scale: f32,
@@ -259,6 +261,7 @@ impl Objective {
             lcl,
             sampling: info.sampling,
             view_frame: info.view_frame,
+            views_per_frame: info.views_per_frame,
             radiance_scale,
             teacher: None,
             res: c.encoder_res,
@@ -274,15 +277,18 @@ impl Objective {
             disc,
             lr: c.lr,
             names,
-            host: Arc::new(HostSource::new(
-                ds.clone(),
-                info.encoder_cameras.clone(),
-                c.encoder_res,
-                c.rays_per_image,
-                patch,
-                origin,
-                info.sampling,
-            )),
+            host: Arc::new(
+                HostSource::new(
+                    ds.clone(),
+                    info.encoder_cameras.clone(),
+                    c.encoder_res,
+                    c.rays_per_image,
+                    patch,
+                    origin,
+                    info.sampling,
+                )
+                .with_views_per_frame(info.views_per_frame),
+            ),
             last_patches: None,
             ds,
             device: device.clone(),
@@ -318,11 +324,14 @@ impl Objective {
         host: HostBatch,
     ) -> Result<(Tensor<1>, StepLog)> {
         let b = batch.items.len();
+        // Decoded frames: each seen by `views_per_frame` consecutive items.
+        let vf = self.views_per_frame;
+        let frames = b / vf;
         let (res, nl, zd) = (self.res, self.n_lights, self.z_dim);
         let device = self.device.clone();
         let mut light = Vec::with_capacity(b * nl);
         let mut dirs = Vec::with_capacity(b * 3);
-        let mut eps = Vec::with_capacity(b * zd);
+        let mut eps = Vec::with_capacity(frames * zd);
         // nl-ts: one environment of the teacher's bank per image, at the
         // frame's total light, drawn from the step's seed (exact resume).
         let mut env_rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x7e5);
@@ -337,27 +346,36 @@ impl Objective {
             }
             let cam = &self.ds.rig().cameras[it.camera];
             dirs.extend(view_direction(cam, self.origin).to_array());
+        }
+        for it in batch.items.iter().step_by(vf) {
             eps.extend_from_slice(&it.eps);
         }
         let light = Tensor::<2>::from_data(TensorData::new(light, [b, nl]), &device);
         let dirs = Tensor::<2>::from_data(TensorData::new(dirs, [b, 3]), &device);
         let HostBatch { views, rays } = host;
-        let views = Tensor::<4>::from_data(TensorData::new(views, [b, 3, res, res]), &device);
+        let views = Tensor::<4>::from_data(TensorData::new(views, [frames, 3, res, res]), &device);
         let step_inputs = (light.clone(), dirs.clone());
         let out = crate::profile::timed("decoders forward", &device, || {
-            model.forward(AvatarInputs {
-                view_frame: self.view_frame,
-                views: views.clone(),
-                light: LightInput::Grey(light),
-                view_dir: dirs,
-                eps: Some(Tensor::from_data(TensorData::new(eps, [b, zd]), &device)),
-            })
+            model.forward_views(
+                AvatarInputs {
+                    view_frame: self.view_frame,
+                    views: views.clone(),
+                    light: LightInput::Grey(light),
+                    view_dir: dirs,
+                    eps: Some(Tensor::from_data(
+                        TensorData::new(eps, [frames, zd]),
+                        &device,
+                    )),
+                },
+                vf,
+            )
         });
         check_finite(&out)?;
         let mut rays = rays;
         if let Some(t) = &self.teacher {
             rays.target = t.targets(
                 views,
+                vf,
                 step_inputs.0.clone(),
                 step_inputs.1.clone(),
                 &rays,

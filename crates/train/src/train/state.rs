@@ -209,6 +209,13 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     if train.is_empty() {
         bail!("dataset {}: no training cameras", ds.dir().display());
     }
+    let views_per_frame = opts.views_per_frame.unwrap_or(1);
+    if views_per_frame == 0 || views_per_frame > train.len() {
+        bail!(
+            "--views-per-frame {views_per_frame}: expected 1 to {} (the dataset's training cameras)",
+            train.len()
+        );
+    }
     let front = ds.rig().camera(&encoder[0]).unwrap();
     let placed = init::place_template(ds, mesh, source, front)?;
     config.radiance_per_light = init::radiance_per_light(ds, &train)?;
@@ -235,6 +242,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         sampling: RaySampling::new(opts.ray_focus, opts.l1_rays),
         view_frame: opts.view_frame,
         base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
+        views_per_frame,
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
@@ -404,6 +412,15 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             out.display(),
             info.base_scale.name(),
             b.name()
+        );
+    }
+    if let Some(v) = opts.views_per_frame
+        && v != info.views_per_frame
+    {
+        bail!(
+            "the run in {} renders {} views per decoded frame, not {v}: an exact resume keeps its batches (leave --views-per-frame out)",
+            out.display(),
+            info.views_per_frame
         );
     }
     if info.preset != opts.preset || info.variant != opts.variant.name() {

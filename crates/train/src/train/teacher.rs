@@ -112,23 +112,29 @@ impl Teacher {
     }
 
     /// The teacher's recorded values of `rays` (linear radiance, `[B][R][3]`
-    /// flattened like [`RayBatch::target`]) for the encoder `views`, the
-    /// environment `light` `[B, n_lights]` and view directions `dirs`.
+    /// flattened like [`RayBatch::target`]) for the encoder `views` (one
+    /// row per frame, each frame seen by `views_per_frame` consecutive
+    /// images), the environment `light` `[B, n_lights]` and view directions
+    /// `dirs` `[B, 3]`.
     pub fn targets(
         &self,
         views: Tensor<4>,
+        views_per_frame: usize,
         light: Tensor<2>,
         dirs: Tensor<2>,
         rays: &RayBatch,
         render: &RenderOptions,
     ) -> Vec<f32> {
-        let out = self.model.forward(AvatarInputs {
-            view_frame: self.view_frame,
-            views,
-            light: LightInput::Grey(light),
-            view_dir: dirs,
-            eps: None,
-        });
+        let out = self.model.forward_views(
+            AvatarInputs {
+                view_frame: self.view_frame,
+                views,
+                light: LightInput::Grey(light),
+                view_dir: dirs,
+                eps: None,
+            },
+            views_per_frame,
+        );
         let rendered = render_batch(&self.model, &out, &self.layout, rays, render);
         let color: Vec<f32> = rendered
             .color
