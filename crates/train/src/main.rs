@@ -170,6 +170,9 @@ enum Command {
         /// Untimed steps first (kernel compilation, caches).
         #[arg(long, default_value_t = 2)]
         warmup: u64,
+        /// Training cameras rendered per decoded frame (`fit --views-per-frame`).
+        #[arg(long, default_value_t = 1)]
+        views_per_frame: usize,
     },
     /// Writes a run's avatar package (.travatar: decoders.onnx, manifest.json,
     /// template.glb, expression.onnx when `expression` was run).
@@ -427,6 +430,7 @@ fn run() -> anyhow::Result<i32> {
             devices,
             steps,
             warmup,
+            views_per_frame,
         } => {
             let mut reports = Vec::new();
             for preset in &presets {
@@ -440,6 +444,7 @@ fn run() -> anyhow::Result<i32> {
                         device: *device,
                         steps,
                         warmup,
+                        views_per_frame,
                     })?);
                 }
             }

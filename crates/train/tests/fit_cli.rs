@@ -510,6 +510,60 @@ fn a_run_with_several_views_per_frame_resumes_exactly_and_keeps_its_choice() {
 }
 
 #[test]
+fn bench_prints_a_row_per_preset_and_device_with_its_views() {
+    let data = make_dataset(&tmp("data-bench"), 2, common::N_LIGHTS, false);
+    let d = data.to_str().unwrap();
+    let table = |views: &str| {
+        let out = ok(&[
+            "bench",
+            "--data",
+            d,
+            "--preset",
+            "tiny",
+            "--device",
+            "cpu",
+            "--steps",
+            "2",
+            "--warmup",
+            "1",
+            "--views-per-frame",
+            views,
+        ]);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let t = table("2");
+    let lines: Vec<&str> = t.lines().collect();
+    assert!(
+        lines[0].starts_with("| device | adapter | preset | views per frame | steps/s | rays/s |"),
+        "{t}"
+    );
+    let row: Vec<&str> = lines[2].split('|').map(str::trim).collect();
+    assert_eq!(&row[1..5], &["cpu", "-", "tiny", "2"], "{t}");
+    let steps: f64 = row[5].parse().unwrap();
+    let rays: f64 = row[6].parse().unwrap();
+    // Two frames of the tiny preset, two views each, 64 rays an image.
+    assert!(steps > 0.0 && (rays / steps - 256.0).abs() < 1.0, "{t}");
+    let phases: Vec<f64> = row[8..16].iter().map(|v| v.parse().unwrap()).collect();
+    assert!(
+        phases[1] > 0.0 && phases[5] > 0.0,
+        "decoders forward and backward: {t}"
+    );
+    // More views than training cameras: refused, naming the option.
+    let e = err(&[
+        "bench",
+        "--data",
+        d,
+        "--preset",
+        "tiny",
+        "--steps",
+        "1",
+        "--views-per-frame",
+        "9",
+    ]);
+    assert!(e.contains("--views-per-frame 9"), "{e}");
+}
+
+#[test]
 fn the_nl_lcl_variant_logs_its_consistency_term_and_nl_env_warns_on_patterns() {
     let data = make_dataset(&tmp("data-lcl"), 2, common::N_LIGHTS, false);
     let out = tmp("run-lcl");

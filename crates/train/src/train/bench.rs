@@ -39,6 +39,8 @@ pub struct BenchOptions {
     pub steps: u64,
     /// Untimed steps first.
     pub warmup: u64,
+    /// Training cameras rendered per decoded frame (`fit --views-per-frame`).
+    pub views_per_frame: usize,
 }
 
 /// One bench's figures.
@@ -50,6 +52,8 @@ pub struct BenchReport {
     pub adapter: Option<String>,
     /// The preset.
     pub preset: String,
+    /// Training cameras rendered per decoded frame.
+    pub views_per_frame: usize,
     /// Timed steps.
     pub steps: u64,
     /// Timed steps per second.
@@ -105,7 +109,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             encoder_res: None,
             base_scale: None,
             l1_rays: L1Rays::All,
-            views_per_frame: None,
+            views_per_frame: Some(opts.views_per_frame),
             view_frame: ViewFrame::Head,
             resume,
             teacher: None,
@@ -133,7 +137,8 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         let phases = recording.seconds();
         drop(recording);
         let info = crate::run::RunInfo::load(&out)?;
-        let rays = (info.config.batch_size * info.config.rays_per_image) as f64;
+        let rays =
+            (info.config.batch_size * info.views_per_frame * info.config.rays_per_image) as f64;
         let per_step = |name: &str| phases.get(name).copied().unwrap_or(0.0);
         let n = opts.steps as f64;
         let mut ms = BTreeMap::new();
@@ -161,6 +166,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             device: opts.device.to_string(),
             adapter: adapter_name(&device),
             preset: opts.preset.clone(),
+            views_per_frame: info.views_per_frame,
             steps: opts.steps,
             steps_per_s: n / secs,
             rays_per_s: rays * n / secs,
@@ -221,11 +227,13 @@ fn peak_memory(device: &burn::prelude::Device) -> Option<(u64, &'static str)> {
 
 /// The reports as a Markdown table, one row each.
 pub fn table(reports: &[BenchReport]) -> String {
-    let mut s = String::from("| device | adapter | preset | steps/s | rays/s | peak memory |");
+    let mut s = String::from(
+        "| device | adapter | preset | views per frame | steps/s | rays/s | peak memory |",
+    );
     for p in PHASES {
         s.push_str(&format!(" {p} (ms) |"));
     }
-    s.push_str("\n|---|---|---|---|---|---|");
+    s.push_str("\n|---|---|---|---|---|---|---|");
     s.push_str(&"---|".repeat(PHASES.len()));
     s.push('\n');
     for r in reports {
@@ -234,10 +242,11 @@ pub fn table(reports: &[BenchReport]) -> String {
             None => "n/a".into(),
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {:.3} | {:.0} | {mem} |",
+            "| {} | {} | {} | {} | {:.3} | {:.0} | {mem} |",
             r.device,
             r.adapter.as_deref().unwrap_or("-"),
             r.preset,
+            r.views_per_frame,
             r.steps_per_s,
             r.rays_per_s
         ));
