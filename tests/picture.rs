@@ -54,6 +54,7 @@ fn package() -> (PathBuf, PathBuf) {
         encoder_res: None,
         base_scale: None,
         l1_rays: L1Rays::All,
+        views_per_frame: None,
         view_frame: ViewFrame::Head,
         resume: false,
         teacher: None,
