@@ -496,6 +496,20 @@ fn a_run_with_several_views_per_frame_resumes_exactly_and_keeps_its_choice() {
         e.contains("renders 3 views per decoded frame, not 2"),
         "{e}"
     );
+    // A run.json whose views the rig cannot give is refused, naming the field.
+    let json = parts.join("run.json");
+    let good = std::fs::read_to_string(&json).unwrap();
+    let mut v = run_json(&parts);
+    v["views_per_frame"] = 9.into();
+    std::fs::write(&json, serde_json::to_string(&v).unwrap()).unwrap();
+    let mut again = common::fit_args(&data, &parts, "9");
+    again.push("--resume");
+    let e = err(&again);
+    assert!(
+        e.contains("run.json: views_per_frame 9: expected 1 to 5"),
+        "{e}"
+    );
+    std::fs::write(&json, good).unwrap();
     for n in ["6", "0"] {
         let bad = tmp(&format!("run-vpf-bad{n}"));
         let mut a = common::fit_args(&data, &bad, "1");

@@ -211,6 +211,12 @@ fn one_view() -> usize {
     1
 }
 
+/// Whether a run may render `views` training cameras per decoded frame
+/// with `train_cameras` of them: 1 to `train_cameras`.
+pub fn valid_views_per_frame(views: usize, train_cameras: usize) -> bool {
+    (1..=train_cameras).contains(&views)
+}
+
 impl RunInfo {
     /// Reads `RUN/run.json`.
     pub fn load(run: &Path) -> anyhow::Result<RunInfo> {
@@ -231,7 +237,21 @@ impl RunInfo {
                 info.version
             );
         }
+        if !valid_views_per_frame(info.views_per_frame, info.train_cameras.len()) {
+            anyhow::bail!(
+                "{}: views_per_frame {}: expected 1 to {} (the run's training cameras)",
+                path.display(),
+                info.views_per_frame,
+                info.train_cameras.len()
+            );
+        }
         Ok(info)
+    }
+
+    /// Images a step renders: `config.batch_size` decoded frames times
+    /// `views_per_frame`.
+    pub fn images_per_step(&self) -> usize {
+        self.config.batch_size * self.views_per_frame
     }
 
     /// Records that the run continues from `iteration` on `device`; true

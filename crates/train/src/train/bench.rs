@@ -137,8 +137,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         let phases = recording.seconds();
         drop(recording);
         let info = crate::run::RunInfo::load(&out)?;
-        let rays =
-            (info.config.batch_size * info.views_per_frame * info.config.rays_per_image) as f64;
+        let rays = (info.images_per_step() * info.config.rays_per_image) as f64;
         let per_step = |name: &str| phases.get(name).copied().unwrap_or(0.0);
         let n = opts.steps as f64;
         let mut ms = BTreeMap::new();

@@ -102,8 +102,12 @@ impl HostSource {
     /// The same source for batches whose frames are each seen by
     /// `views_per_frame` consecutive items (the encoder's views once per
     /// frame).
+    ///
+    /// # Panics
+    /// If `views_per_frame` is 0 (run.json and `fit` refuse it first).
     pub fn with_views_per_frame(mut self, views_per_frame: usize) -> HostSource {
-        self.views_per_frame = views_per_frame.max(1);
+        assert!(views_per_frame > 0, "a frame needs at least one view");
+        self.views_per_frame = views_per_frame;
         self
     }
 

@@ -256,8 +256,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         burn::module::list_param_ids(&model.background),
     ]
     .concat();
-    let rays_per_it =
-        (info.config.batch_size * info.views_per_frame * info.config.rays_per_image) as f64;
+    let rays_per_it = (info.images_per_step() * info.config.rays_per_image) as f64;
     let t0 = Instant::now();
     let mut last = Vec::new();
     let mut it = iteration;

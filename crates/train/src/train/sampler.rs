@@ -138,7 +138,7 @@ impl Sampler {
         if self.views > 1 {
             return self.multi_view_batch(iteration);
         }
-        let p = (self.n_frames * self.cameras.len()) as u64;
+        let p = self.entries() as u64;
         let mut r = rng(self.seed, 2 * iteration);
         let ray_seed = r.random::<u64>();
         let mut items = Vec::with_capacity(self.batch_size);
@@ -164,7 +164,7 @@ impl Sampler {
 
     /// The batch of iteration `iteration` with several views per frame.
     fn multi_view_batch(&mut self, iteration: u64) -> Batch {
-        let p = self.n_frames as u64;
+        let p = self.entries() as u64;
         let mut r = rng(self.seed, 2 * iteration);
         let ray_seed = r.random::<u64>();
         let mut items = Vec::with_capacity(self.batch_size * self.views);

@@ -210,7 +210,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         bail!("dataset {}: no training cameras", ds.dir().display());
     }
     let views_per_frame = opts.views_per_frame.unwrap_or(1);
-    if views_per_frame == 0 || views_per_frame > train.len() {
+    if !crate::run::valid_views_per_frame(views_per_frame, train.len()) {
         bail!(
             "--views-per-frame {views_per_frame}: expected 1 to {} (the dataset's training cameras)",
             train.len()
