@@ -12,6 +12,7 @@ use travatar_core::imageio::LinearImage;
 use travatar_core::rig::Rig;
 
 use crate::checkpoint::{DatasetFingerprint, fnv1a64};
+use crate::encoder_crop::{CropBox, EncoderCrop};
 
 /// The fingerprint of `ds`: counts, cameras and a hash of its rig, frame
 /// records and manifest files.
@@ -175,17 +176,22 @@ pub fn encoder_cameras(rig: &Rig, candidates: &[String]) -> Result<[String; 3]> 
     Ok([front.name.clone(), left.name.clone(), right.name.clone()])
 }
 
-/// One grey encoder view: the image's centred square crop, area-averaged
-/// to `res x res`, normalised to zero mean and unit standard deviation (so
-/// the light's brightness does not reach the expression code).
-pub fn encoder_view(img: &LinearImage, res: usize) -> Vec<f32> {
-    let (w, h, c) = (
-        img.width as usize,
-        img.height as usize,
-        img.channels as usize,
+/// One grey encoder view: the image's square `crop`, area-averaged to
+/// `res x res`, normalised to zero mean and unit standard deviation (so the
+/// light's brightness does not reach the expression code).
+///
+/// # Panics
+/// If `crop` does not fit the image ([`CropBox::fits`]; [`EncoderInput`]
+/// checks it first).
+pub fn encoder_view(img: &LinearImage, res: usize, crop: CropBox) -> Vec<f32> {
+    assert!(
+        crop.fits(img.width, img.height),
+        "the crop {crop:?} is outside the {}x{} image",
+        img.width,
+        img.height
     );
-    let side = w.min(h);
-    let (x0, y0) = ((w - side) / 2, (h - side) / 2);
+    let (w, c) = (img.width as usize, img.channels as usize);
+    let (x0, y0, side) = (crop.x0 as usize, crop.y0 as usize, crop.side as usize);
     let grey = |x: usize, y: usize| -> f32 {
         let i = (y * w + x) * c;
         if c == 1 {
@@ -202,12 +208,12 @@ pub fn encoder_view(img: &LinearImage, res: usize) -> Vec<f32> {
             let xa = x0 + i * side / res;
             let xb = (x0 + ((i + 1) * side).div_ceil(res)).max(xa + 1);
             let mut s = 0.0;
-            for y in ya..yb.min(h) {
-                for x in xa..xb.min(w) {
+            for y in ya..yb {
+                for x in xa..xb {
                     s += grey(x, y);
                 }
             }
-            *v = s / ((yb.min(h) - ya) * (xb.min(w) - xa)) as f32;
+            *v = s / ((yb - ya) * (xb - xa)) as f32;
         }
     }
     let n = out.len() as f32;
@@ -218,22 +224,104 @@ pub fn encoder_view(img: &LinearImage, res: usize) -> Vec<f32> {
     out
 }
 
-/// The three encoder views of training frame `frame`, `3 * res * res`.
-pub fn encoder_views(
-    ds: &Dataset,
-    cams: &[String; 3],
-    frame: u64,
-    res: usize,
-    test: bool,
-) -> Result<Vec<f32>> {
-    let mut out = Vec::with_capacity(3 * res * res);
-    for c in cams {
-        let img: Arc<LinearImage> = if test {
-            ds.test_image(c, frame)?
-        } else {
-            ds.image(c, frame)?
-        };
-        out.extend(encoder_view(&img, res));
+/// What a run's motion encoder reads: its three cameras, the views' side
+/// and where each view is cut from its camera's image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EncoderInput {
+    /// The front, left and right encoder cameras.
+    pub cameras: [String; 3],
+    /// View side in pixels.
+    pub res: usize,
+    /// Where each view is cut.
+    pub crop: EncoderCrop,
+}
+
+impl EncoderInput {
+    /// The three encoder views of frame `frame` (a test frame when `test`),
+    /// `3 * res * res`.
+    ///
+    /// # Errors
+    /// When an image cannot be read, or the run's crop does not fit a
+    /// camera's image (a hand-edited run.json, or another dataset).
+    pub fn views(&self, ds: &Dataset, frame: u64, test: bool) -> Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(3 * self.res * self.res);
+        for (i, c) in self.cameras.iter().enumerate() {
+            let img: Arc<LinearImage> = if test {
+                ds.test_image(c, frame)?
+            } else {
+                ds.image(c, frame)?
+            };
+            let crop = self.crop.box_of(i, img.width, img.height);
+            if !crop.fits(img.width, img.height) {
+                bail!(
+                    "run.json's encoder_crop box {} ({crop:?}) does not fit camera {c}'s {}x{} image",
+                    i,
+                    img.width,
+                    img.height
+                );
+            }
+            out.extend(encoder_view(&img, self.res, crop));
+        }
+        Ok(out)
     }
-    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grey `w x h` image whose sample at (x, y) is `x + 10 y`.
+    fn ramp(w: u32, h: u32) -> LinearImage {
+        LinearImage {
+            width: w,
+            height: h,
+            channels: 1,
+            data: (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x + 10 * y) as f32))
+                .collect(),
+        }
+    }
+
+    /// Undoes the view's normalisation with the crop's own mean and spread.
+    fn normalised(v: &[f32]) -> Vec<f32> {
+        let n = v.len() as f32;
+        let mean = v.iter().sum::<f32>() / n;
+        let sd = (v.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n).sqrt();
+        v.iter().map(|x| (x - mean) / (sd + 1e-4)).collect()
+    }
+
+    #[test]
+    fn a_view_reads_only_its_crop() {
+        let img = ramp(8, 6);
+        // The 4-pixel square at (3, 1), at full resolution: its samples.
+        let crop = CropBox {
+            x0: 3,
+            y0: 1,
+            side: 4,
+        };
+        let inside: Vec<f32> = (1..5)
+            .flat_map(|y| (3..7).map(move |x| (x + 10 * y) as f32))
+            .collect();
+        let close = |a: &[f32], b: &[f32]| {
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-5, "{a:?} against {b:?}");
+            }
+        };
+        close(&encoder_view(&img, 4, crop), &normalised(&inside));
+        // Halved: each view pixel is the mean of a 2 x 2 block of it.
+        let half: Vec<f32> = [(3, 1), (5, 1), (3, 3), (5, 3)]
+            .iter()
+            .map(|&(x, y)| (x + 10 * y) as f32 + 0.5 + 5.0)
+            .collect();
+        close(&encoder_view(&img, 2, crop), &normalised(&half));
+        // The centred square of the 8 x 6 image starts at column 1.
+        let centred: Vec<f32> = (0..6)
+            .flat_map(|y| (1..7).map(move |x| (x + 10 * y) as f32))
+            .collect();
+        close(
+            &encoder_view(&img, 6, CropBox::centred(8, 6)),
+            &normalised(&centred),
+        );
+    }
 }

@@ -22,6 +22,7 @@
 pub mod checkpoint;
 pub mod data;
 pub mod device;
+pub mod encoder_crop;
 pub mod eval;
 pub mod export;
 pub mod expression;

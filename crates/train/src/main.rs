@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 use travatar_train::device::TrainDevice;
+use travatar_train::encoder_crop::CropKind;
 use travatar_train::eval::sheet::{SheetOptions, write_sheet};
 use travatar_train::eval::{EvalOptions, Subject, evaluate};
 use travatar_train::export::run::{ExportOptions, export_run};
@@ -80,6 +81,12 @@ enum Command {
         /// >= 8; default: the preset's, 64 for small)
         #[arg(long)]
         encoder_res: Option<usize>,
+        /// Where a new run's motion-encoder views are cut: each image's centred
+        /// square (`centre`) or a square around the head per encoder camera
+        /// (`head`: the placed template's projection with a margin for its
+        /// motion); default centre.
+        #[arg(long, value_enum)]
+        encoder_crop: Option<CropKind>,
         /// A new run's primitive base scale: one for all (MVP's, `uniform`) or
         /// shared out by the anchors' spacing on the template (`spacing`);
         /// default uniform.
@@ -328,6 +335,7 @@ fn run() -> anyhow::Result<i32> {
             ambient_fade,
             ray_focus,
             encoder_res,
+            encoder_crop,
             base_scale,
             l1_rays,
             views_per_frame,
@@ -378,6 +386,7 @@ fn run() -> anyhow::Result<i32> {
                 ambient_fade,
                 ray_focus,
                 encoder_res,
+                encoder_crop,
                 base_scale,
                 l1_rays,
                 views_per_frame,

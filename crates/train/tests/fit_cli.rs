@@ -354,6 +354,63 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
     assert!(!bad.join("run.json").exists());
 }
 
+#[test]
+fn a_new_run_cuts_its_encoder_views_around_the_head_when_asked() {
+    let data = make_dataset(&tmp("data-crop"), 2, common::N_LIGHTS, false);
+    let centre = tmp("run-crop-centre");
+    fit(&data, &centre, 2, &["--preview-every", "0"]);
+    assert_eq!(run_json(&centre)["encoder_crop"]["kind"], "centre");
+    let out = tmp("run-crop-head");
+    fit(
+        &data,
+        &out,
+        2,
+        &["--preview-every", "0", "--encoder-crop", "head"],
+    );
+    let info = run_json(&out);
+    assert_eq!(info["encoder_crop"]["kind"], "head");
+    let ds = travatar_core::dataset::Dataset::open(&data).unwrap();
+    for (i, b) in info["encoder_crop"]["boxes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let name = info["encoder_cameras"][i].as_str().unwrap();
+        let cam = ds.rig().camera(name).unwrap();
+        let (x0, y0, side) = (
+            b["x0"].as_u64().unwrap(),
+            b["y0"].as_u64().unwrap(),
+            b["side"].as_u64().unwrap(),
+        );
+        assert!(side > 0 && x0 + side <= cam.width as u64 && y0 + side <= cam.height as u64);
+    }
+    // The encoder reads other pixels: the same seed trains differently.
+    assert_ne!(
+        column(&csv_rows(&out), "l1"),
+        column(&csv_rows(&centre), "l1")
+    );
+    let o = out.to_str().unwrap();
+    let d = data.to_str().unwrap();
+    ok(&["eval", "--run", o, "--data", d, "--quiet"]);
+    // A resume keeps the run's crop.
+    let mut resume = common::fit_args(&data, &out, "4");
+    resume.extend(["--resume", "--encoder-crop", "centre"]);
+    let e = err(&resume);
+    assert!(
+        e.contains("cuts its encoder views as `head`, not `centre`"),
+        "{e}"
+    );
+    // A box outside its camera's image (a hand-edited run.json) is refused
+    // by name, not a panic.
+    let mut bad = info.clone();
+    bad["encoder_crop"]["boxes"][1]["x0"] = 100000.into();
+    std::fs::write(out.join("run.json"), bad.to_string()).unwrap();
+    let e = err(&["eval", "--run", o, "--data", d, "--quiet"]);
+    let cam = info["encoder_cameras"][1].as_str().unwrap();
+    assert!(e.contains("encoder_crop box 1") && e.contains(cam), "{e}");
+}
+
 /// The run.json of the run in `run`.
 fn run_json(run: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()

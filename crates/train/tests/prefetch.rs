@@ -9,6 +9,8 @@ use std::sync::Arc;
 use common::{make_dataset, tmp};
 use glam::Vec3;
 use travatar_core::dataset::Dataset;
+use travatar_train::data::EncoderInput;
+use travatar_train::encoder_crop::EncoderCrop;
 use travatar_train::run::RaySampling;
 use travatar_train::train::host_batch::{HostBatch, HostSource, Prefetch};
 use travatar_train::train::sampler::Sampler;
@@ -17,8 +19,11 @@ fn source(ds: &Arc<Dataset>, sampling: RaySampling) -> Arc<HostSource> {
     let names: Vec<String> = ds.rig().cameras.iter().map(|c| c.name.clone()).collect();
     Arc::new(HostSource::new(
         ds.clone(),
-        [names[2].clone(), names[0].clone(), names[4].clone()],
-        16,
+        EncoderInput {
+            cameras: [names[2].clone(), names[0].clone(), names[4].clone()],
+            res: 16,
+            crop: EncoderCrop::Centre,
+        },
         24,
         4,
         Vec3::new(0.0, 10.0, -5.0),
@@ -96,8 +101,11 @@ fn a_patch_larger_than_the_camera_is_refused_with_the_iteration() {
     let ds = Arc::new(Dataset::open(&data).unwrap());
     let src = Arc::new(HostSource::new(
         ds.clone(),
-        std::array::from_fn(|i| ds.rig().cameras[i].name.clone()),
-        16,
+        EncoderInput {
+            cameras: std::array::from_fn(|i| ds.rig().cameras[i].name.clone()),
+            res: 16,
+            crop: EncoderCrop::Centre,
+        },
         8,
         64,
         Vec3::ZERO,

@@ -13,7 +13,6 @@ use glam::Vec3;
 use travatar_core::dataset::Dataset;
 use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::{self, MarchOptions};
-use travatar_train::data::encoder_views;
 use travatar_train::infer::{Renderer, ViewLight, view_direction};
 use travatar_train::render::{ImageSample, RenderOptions, SampleOptions, sample_rays};
 use travatar_train::run::{RunInfo, TwoStage, open_fitted};
@@ -68,7 +67,7 @@ fn teacher_targets_are_the_teachers_render_under_the_environment() {
         r.origin -= origin;
     }
     let res = info.config.encoder_res;
-    let views = encoder_views(&ds, &info.encoder_cameras, frame, res, false).unwrap();
+    let views = info.encoder_input().views(&ds, frame, false).unwrap();
     let dir: Vec3 = view_direction(cam, origin);
     let n = light.len();
     let targets = |scale: f32| {

@@ -9,7 +9,7 @@ use travatar_core::drive::arkit::NAMES;
 use travatar_core::imageio::LinearImage;
 use travatar_core::rig::Camera;
 
-use crate::data::encoder_views;
+use crate::data::EncoderInput;
 use crate::expression::ExpressionRecord;
 use crate::infer::Placement;
 use crate::infer::{Pose, Rendered, Renderer, ViewLight};
@@ -69,8 +69,8 @@ pub enum RunDrive {
 pub struct RunAvatar<'a> {
     /// The renderer over the run's model.
     pub renderer: Renderer<'a>,
-    /// The encoder cameras (run.json).
-    pub encoder_cameras: [String; 3],
+    /// What the encoder reads (run.json).
+    pub encoder: EncoderInput,
     /// How it is driven.
     pub drive: RunDrive,
 }
@@ -108,13 +108,7 @@ impl Scored for RunAvatar<'_> {
 
     fn frame(&self, ds: &Dataset, f: &FrameRef) -> Result<RunFrame> {
         match &self.drive {
-            RunDrive::Encoder => Ok(RunFrame::Views(encoder_views(
-                ds,
-                &self.encoder_cameras,
-                f.index,
-                self.renderer.encoder_res,
-                f.test,
-            )?)),
+            RunDrive::Encoder => Ok(RunFrame::Views(self.encoder.views(ds, f.index, f.test)?)),
             RunDrive::AsPackage {
                 expression,
                 placement,

@@ -139,7 +139,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<serde_json::Value> {
                     encoder_res: info.config.encoder_res,
                     view_frame: info.view_frame,
                 },
-                encoder_cameras: info.encoder_cameras.clone(),
+                encoder: info.encoder_input(),
                 drive,
             };
             top.insert("run".into(), run.display().to_string().into());

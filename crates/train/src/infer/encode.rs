@@ -4,7 +4,6 @@ use anyhow::Result;
 use burn::prelude::*;
 use travatar_core::dataset::Dataset;
 
-use crate::data::encoder_views;
 use crate::model::AvatarModel;
 use crate::run::RunInfo;
 
@@ -17,8 +16,7 @@ pub fn encode_frame(
     test: bool,
 ) -> Result<Vec<f32>> {
     let res = info.config.encoder_res;
-    let enc: [String; 3] = info.encoder_cameras.clone();
-    let views = encoder_views(ds, &enc, index, res, test)?;
+    let views = info.encoder_input().views(ds, index, test)?;
     let device = model.template.device();
     let t = Tensor::<4>::from_data(TensorData::new(views, [1, 3, res, res]), &device);
     let code = model.encoder.forward(t);

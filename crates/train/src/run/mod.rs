@@ -30,6 +30,8 @@ use serde::{Deserialize, Serialize};
 use travatar_core::config::AvatarConfig;
 
 use crate::checkpoint::DatasetFingerprint;
+use crate::data::EncoderInput;
+use crate::encoder_crop::EncoderCrop;
 use crate::model::{BaseScale, ViewFrame};
 
 pub use ambient::AmbientFade;
@@ -185,6 +187,10 @@ pub struct RunInfo {
     /// and renders each from this many cameras (`fit --views-per-frame`).
     #[serde(default = "one_view")]
     pub views_per_frame: usize,
+    /// Where the motion encoder's views are cut (absent in runs written
+    /// before the choice: each image's centred square).
+    #[serde(default)]
+    pub encoder_crop: EncoderCrop,
     /// The fade of the appearance decoder's ambient term (absent in runs
     /// written before it: the term stays; [`ambient`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -246,6 +252,15 @@ impl RunInfo {
             );
         }
         Ok(info)
+    }
+
+    /// What the run's motion encoder reads: its cameras, view side and crop.
+    pub fn encoder_input(&self) -> EncoderInput {
+        EncoderInput {
+            cameras: self.encoder_cameras.clone(),
+            res: self.config.encoder_res,
+            crop: self.encoder_crop.clone(),
+        }
     }
 
     /// Images a step renders: `config.batch_size` decoded frames times

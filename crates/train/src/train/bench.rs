@@ -107,6 +107,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             ambient_fade: 0.0,
             ray_focus: sampling::DEFAULT_FOCUS_FRACTION,
             encoder_res: None,
+            encoder_crop: None,
             base_scale: None,
             l1_rays: L1Rays::All,
             views_per_frame: Some(opts.views_per_frame),

@@ -23,7 +23,7 @@ use travatar_core::imageio::LinearImage;
 use travatar_core::raymarch::pixel_ray;
 
 use super::sampler::{Batch, Sampler};
-use crate::data::encoder_views;
+use crate::data::EncoderInput;
 use crate::render::{ImageSample, RayBatch, SampleOptions, sample_rays};
 use crate::run::RaySampling;
 
@@ -51,10 +51,8 @@ pub struct HostSource {
     pub ds: Arc<Dataset>,
     /// Dataset frame index per training frame (the sampler's numbering).
     pub frames: Vec<u64>,
-    /// The motion encoder's front, left and right cameras.
-    pub encoder: [String; 3],
-    /// Encoder view side.
-    pub res: usize,
+    /// What the motion encoder reads.
+    pub encoder: EncoderInput,
     /// Sampled rays per image.
     pub rays: usize,
     /// Side of the VGG/GAN patch per image (0: none).
@@ -77,8 +75,7 @@ impl HostSource {
     )]
     pub fn new(
         ds: Arc<Dataset>,
-        encoder: [String; 3],
-        res: usize,
+        encoder: EncoderInput,
         rays: usize,
         patch: usize,
         origin: Vec3,
@@ -89,7 +86,6 @@ impl HostSource {
             ds,
             frames,
             encoder,
-            res,
             rays,
             patch,
             origin,
@@ -117,7 +113,7 @@ impl HostSource {
     /// When an image cannot be read or a patch does not fit its camera.
     pub fn prepare(&self, batch: &Batch) -> Result<HostBatch> {
         let frames = batch.items.len() / self.views_per_frame;
-        let mut views = Vec::with_capacity(frames * 3 * self.res * self.res);
+        let mut views = Vec::with_capacity(frames * 3 * self.encoder.res * self.encoder.res);
         for it in batch.items.iter().step_by(self.views_per_frame) {
             views.extend_from_slice(&self.views(self.frames[it.frame])?);
         }
@@ -130,13 +126,7 @@ impl HostSource {
         if let Some(v) = self.views.lock().unwrap().get(&frame) {
             return Ok(v.clone());
         }
-        let v = Arc::new(encoder_views(
-            &self.ds,
-            &self.encoder,
-            frame,
-            self.res,
-            false,
-        )?);
+        let v = Arc::new(self.encoder.views(&self.ds, frame, false)?);
         let mut cache = self.views.lock().unwrap();
         if cache.len() >= VIEW_CACHE {
             cache.clear();

@@ -2,7 +2,7 @@
 //!
 //! One iteration: the [`sampler`] picks `batch_size` (frame, camera)
 //! training images and the seed of their stratified rays; the three encoder
-//! views of each frame ([`crate::data::encoder_views`]), its light vector,
+//! views of each frame ([`crate::data::EncoderInput::views`]), its light vector,
 //! the view direction and the noise go through [`AvatarModel::forward`]; the
 //! rays are rendered with [`crate::render::render_batch`] (composition,
 //! ray-march op, calibration, composite over the plates or the learned
@@ -92,6 +92,9 @@ pub struct FitOptions {
     pub ray_focus: f32,
     /// A new run's encoder view side instead of the preset's.
     pub encoder_res: Option<usize>,
+    /// Where a new run's encoder views are cut (`None`: each image's centred
+    /// square; a resume must give the run's or none).
+    pub encoder_crop: Option<crate::encoder_crop::CropKind>,
     /// A new run's primitive base scale instead of the default
     /// ([`DEFAULT_BASE_SCALE`]).
     pub base_scale: Option<crate::model::BaseScale>,

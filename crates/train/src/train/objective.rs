@@ -280,8 +280,7 @@ impl Objective {
             host: Arc::new(
                 HostSource::new(
                     ds.clone(),
-                    info.encoder_cameras.clone(),
-                    c.encoder_res,
+                    info.encoder_input(),
                     c.rays_per_image,
                     patch,
                     origin,

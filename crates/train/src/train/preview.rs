@@ -14,7 +14,6 @@ use travatar_core::primitives::PrimitiveLayout;
 use travatar_core::raymarch::{DEFAULT_DT, MarchOptions};
 use travatar_core::scene::linear_to_srgb;
 
-use crate::data::encoder_views;
 use crate::infer::{Renderer, ViewLight, plate, target_units};
 use crate::model::AvatarModel;
 use crate::run::{RunInfo, files};
@@ -56,13 +55,7 @@ pub fn write(
         view_frame: info.view_frame,
     };
     let frame = &ds.frames()[0];
-    let views = encoder_views(
-        ds,
-        &info.encoder_cameras,
-        frame.index,
-        info.config.encoder_res,
-        false,
-    )?;
+    let views = info.encoder_input().views(ds, frame.index, false)?;
     let mut rows: Vec<(usize, usize, Vec<u8>)> = Vec::new();
     for name in preview_cameras(info) {
         let ci = ds

@@ -18,6 +18,7 @@ use super::teacher;
 use super::{CREATED_BY, DEFAULT_BASE_SCALE, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
+use crate::encoder_crop::{EncoderCrop, head_points};
 use crate::model::{AvatarModel, AvatarModelConfig, BaseScale};
 use crate::run::{
     AmbientFade, LrSchedule, RUN_VERSION, RaySampling, RunInfo, RunLock, ScheduleKind, TwoStage,
@@ -55,6 +56,32 @@ fn ambient_fade(opts: &FitOptions) -> Result<Option<AmbientFade>> {
         from: opts.warmup,
         to,
     }))
+}
+
+/// The encoder crop a new run asks for (`--encoder-crop`): the head's
+/// squares come from `placed` (the template on the first frame)
+/// projected into the encoder cameras.
+fn new_encoder_crop(
+    opts: &FitOptions,
+    ds: &Dataset,
+    encoder: &[String; 3],
+    placed: &init::PlacedTemplate,
+) -> Result<EncoderCrop> {
+    let camera = |name: &String| {
+        ds.rig()
+            .camera(name)
+            .with_context(|| format!("encoder camera {name} is not in the rig"))
+    };
+    let cams = [
+        camera(&encoder[0])?,
+        camera(&encoder[1])?,
+        camera(&encoder[2])?,
+    ];
+    // The template's +y in the world: column 1 of its row-major rotation.
+    let r = placed.fit.rotation;
+    let up = glam::DVec3::new(r[0][1], r[1][1], r[2][1]);
+    let head = head_points(&placed.mesh, up);
+    EncoderCrop::new(opts.encoder_crop.unwrap_or_default(), cams, &head)
 }
 
 /// Applies one `NAME=VALUE` override of `--weight`.
@@ -218,6 +245,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     }
     let front = ds.rig().camera(&encoder[0]).unwrap();
     let placed = init::place_template(ds, mesh, source, front)?;
+    let encoder_crop = new_encoder_crop(opts, ds, &encoder, &placed)?;
     config.radiance_per_light = init::radiance_per_light(ds, &train)?;
     let info = RunInfo {
         version: RUN_VERSION,
@@ -243,6 +271,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         view_frame: opts.view_frame,
         base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
         views_per_frame,
+        encoder_crop,
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
@@ -402,6 +431,16 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             "the run in {} encodes {}-pixel views, not {res}: a resume keeps the model (leave --encoder-res out)",
             out.display(),
             info.config.encoder_res
+        );
+    }
+    if let Some(k) = opts.encoder_crop
+        && k != info.encoder_crop.kind()
+    {
+        bail!(
+            "the run in {} cuts its encoder views as `{}`, not `{}`: a resume keeps the model (leave --encoder-crop out)",
+            out.display(),
+            info.encoder_crop.name(),
+            k.name()
         );
     }
     if let Some(b) = opts.base_scale

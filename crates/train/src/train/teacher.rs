@@ -70,11 +70,11 @@ impl Teacher {
         data::check_matches(&info.config, &info.fingerprint.cameras, ds, &what)?;
         let same = info.fingerprint == student.fingerprint
             && info.template.origin == student.template.origin
-            && info.encoder_cameras == student.encoder_cameras
+            && info.encoder_input() == student.encoder_input()
             && info.config.volradius_mm == student.config.volradius_mm;
         if !same {
             bail!(
-                "{what} was not fitted on this dataset the way this run is (dataset fingerprint, template placement, encoder cameras or volradius differ): train the teacher on {} first",
+                "{what} was not fitted on this dataset the way this run is (dataset fingerprint, template placement, encoder cameras, views or crop, or volradius differ): train the teacher on {} first",
                 ds.dir().display()
             );
         }
