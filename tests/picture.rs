@@ -52,6 +52,7 @@ fn package() -> (PathBuf, PathBuf) {
         ambient_fade: 0.0,
         ray_focus: 0.8,
         encoder_res: None,
+        encoder_crop: None,
         base_scale: None,
         l1_rays: L1Rays::All,
         views_per_frame: None,
