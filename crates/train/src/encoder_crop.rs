@@ -149,7 +149,7 @@ pub fn head_points(mesh: &Mesh, up: DVec3) -> Vec<DVec3> {
 /// moved inside the image.
 ///
 /// # Errors
-/// When no point lies in front of a camera, or the points are not finite.
+/// When no point projects to a finite pixel in front of a camera.
 pub fn head_boxes(cams: [&Camera; 3], points: &[DVec3]) -> Result<[CropBox; 3]> {
     let mut out = [CropBox {
         x0: 0,
@@ -159,7 +159,7 @@ pub fn head_boxes(cams: [&Camera; 3], points: &[DVec3]) -> Result<[CropBox; 3]> 
     for (slot, cam) in out.iter_mut().zip(cams) {
         let (mut lo, mut hi) = (glam::DVec2::INFINITY, glam::DVec2::NEG_INFINITY);
         for p in points {
-            if let Some(px) = cam.project(*p) {
+            if let Some(px) = cam.project(*p).filter(|px| px.is_finite()) {
                 lo = lo.min(px);
                 hi = hi.max(px);
             }
