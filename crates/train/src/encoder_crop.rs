@@ -49,10 +49,9 @@ impl CropBox {
 }
 
 /// The crop `fit --encoder-crop` asks of a new run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum CropKind {
     /// The image's centred square.
-    #[default]
     Centre,
     /// A square around the head, per encoder camera.
     Head,

@@ -84,7 +84,7 @@ enum Command {
         /// Where a new run's motion-encoder views are cut: each image's centred
         /// square (`centre`) or a square around the head per encoder camera
         /// (`head`: the placed template's projection with a margin for its
-        /// motion); default centre.
+        /// motion); default head.
         #[arg(long, value_enum)]
         encoder_crop: Option<CropKind>,
         /// A new run's primitive base scale: one for all (MVP's, `uniform`) or

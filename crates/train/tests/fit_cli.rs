@@ -355,18 +355,19 @@ fn a_new_run_takes_the_encoder_view_side_it_is_given() {
 }
 
 #[test]
-fn a_new_run_cuts_its_encoder_views_around_the_head_when_asked() {
+fn a_new_run_cuts_its_encoder_views_around_the_head_unless_asked_not_to() {
     let data = make_dataset(&tmp("data-crop"), 2, common::N_LIGHTS, false);
     let centre = tmp("run-crop-centre");
-    fit(&data, &centre, 2, &["--preview-every", "0"]);
-    assert_eq!(run_json(&centre)["encoder_crop"]["kind"], "centre");
-    let out = tmp("run-crop-head");
     fit(
         &data,
-        &out,
+        &centre,
         2,
-        &["--preview-every", "0", "--encoder-crop", "head"],
+        &["--preview-every", "0", "--encoder-crop", "centre"],
     );
+    assert_eq!(run_json(&centre)["encoder_crop"]["kind"], "centre");
+    // The head's squares are the default.
+    let out = tmp("run-crop-head");
+    fit(&data, &out, 2, &["--preview-every", "0"]);
     let info = run_json(&out);
     assert_eq!(info["encoder_crop"]["kind"], "head");
     let ds = travatar_core::dataset::Dataset::open(&data).unwrap();

@@ -59,6 +59,11 @@ pub const CREATED_BY: &str = concat!("travatar-train ", env!("CARGO_PKG_VERSION"
 /// The base scale of a new run that does not choose one (`fit --base-scale`).
 pub const DEFAULT_BASE_SCALE: crate::model::BaseScale = crate::model::BaseScale::Uniform;
 
+/// Where a new run that does not choose cuts its encoder views
+/// (`fit --encoder-crop`): around the head, which helped the held-out
+/// cameras with each of three seeds on the small preset (docs/fidelity.md).
+pub const DEFAULT_ENCODER_CROP: crate::encoder_crop::CropKind = crate::encoder_crop::CropKind::Head;
+
 /// Options of [`fit`].
 #[derive(Clone, Debug)]
 pub struct FitOptions {
@@ -92,8 +97,8 @@ pub struct FitOptions {
     pub ray_focus: f32,
     /// A new run's encoder view side instead of the preset's.
     pub encoder_res: Option<usize>,
-    /// Where a new run's encoder views are cut (`None`: each image's centred
-    /// square; a resume must give the run's or none).
+    /// Where a new run's encoder views are cut (`None`:
+    /// [`DEFAULT_ENCODER_CROP`]; a resume must give the run's or none).
     pub encoder_crop: Option<crate::encoder_crop::CropKind>,
     /// A new run's primitive base scale instead of the default
     /// ([`DEFAULT_BASE_SCALE`]).

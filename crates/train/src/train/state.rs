@@ -15,7 +15,7 @@ use super::model_init::{
     init_base_scale, init_opacity, materialised_on, template_tensor, zero_pose_head,
 };
 use super::teacher;
-use super::{CREATED_BY, DEFAULT_BASE_SCALE, FitOptions, Variant, init};
+use super::{CREATED_BY, DEFAULT_BASE_SCALE, DEFAULT_ENCODER_CROP, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::encoder_crop::{EncoderCrop, head_points};
@@ -81,7 +81,11 @@ fn new_encoder_crop(
     let r = placed.fit.rotation;
     let up = glam::DVec3::new(r[0][1], r[1][1], r[2][1]);
     let head = head_points(&placed.mesh, up);
-    EncoderCrop::new(opts.encoder_crop.unwrap_or_default(), cams, &head)
+    EncoderCrop::new(
+        opts.encoder_crop.unwrap_or(DEFAULT_ENCODER_CROP),
+        cams,
+        &head,
+    )
 }
 
 /// Applies one `NAME=VALUE` override of `--weight`.
