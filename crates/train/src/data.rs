@@ -176,20 +176,11 @@ pub fn encoder_cameras(rig: &Rig, candidates: &[String]) -> Result<[String; 3]> 
     Ok([front.name.clone(), left.name.clone(), right.name.clone()])
 }
 
-/// One grey encoder view: the image's square `crop`, area-averaged to
+/// One grey encoder view: the image's square `crop` (which
+/// [`EncoderInput::views`] has checked fits it), area-averaged to
 /// `res x res`, normalised to zero mean and unit standard deviation (so the
 /// light's brightness does not reach the expression code).
-///
-/// # Panics
-/// If `crop` does not fit the image ([`CropBox::fits`]; [`EncoderInput`]
-/// checks it first).
-pub fn encoder_view(img: &LinearImage, res: usize, crop: CropBox) -> Vec<f32> {
-    assert!(
-        crop.fits(img.width, img.height),
-        "the crop {crop:?} is outside the {}x{} image",
-        img.width,
-        img.height
-    );
+fn encoder_view(img: &LinearImage, res: usize, crop: CropBox) -> Vec<f32> {
     let (w, c) = (img.width as usize, img.channels as usize);
     let (x0, y0, side) = (crop.x0 as usize, crop.y0 as usize, crop.side as usize);
     let grey = |x: usize, y: usize| -> f32 {

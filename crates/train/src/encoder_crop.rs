@@ -106,11 +106,6 @@ impl EncoderCrop {
         }
     }
 
-    /// The name `fit --encoder-crop` and run.json spell.
-    pub fn name(&self) -> &'static str {
-        self.kind().name()
-    }
-
     /// The square of encoder view `view` (0 front, 1 left, 2 right) in its
     /// camera's `width x height` image (not checked against it: see
     /// [`CropBox::fits`]).

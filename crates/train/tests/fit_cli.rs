@@ -371,20 +371,13 @@ fn a_new_run_cuts_its_encoder_views_around_the_head_unless_asked_not_to() {
     let info = run_json(&out);
     assert_eq!(info["encoder_crop"]["kind"], "head");
     let ds = travatar_core::dataset::Dataset::open(&data).unwrap();
-    for (i, b) in info["encoder_crop"]["boxes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .enumerate()
-    {
+    let crop: travatar_train::encoder_crop::EncoderCrop =
+        serde_json::from_value(info["encoder_crop"].clone()).unwrap();
+    for i in 0..3 {
         let name = info["encoder_cameras"][i].as_str().unwrap();
         let cam = ds.rig().camera(name).unwrap();
-        let (x0, y0, side) = (
-            b["x0"].as_u64().unwrap(),
-            b["y0"].as_u64().unwrap(),
-            b["side"].as_u64().unwrap(),
-        );
-        assert!(side > 0 && x0 + side <= cam.width as u64 && y0 + side <= cam.height as u64);
+        let b = crop.box_of(i, cam.width, cam.height);
+        assert!(b.fits(cam.width, cam.height), "{b:?} in {name}");
     }
     // The encoder reads other pixels: the same seed trains differently.
     assert_ne!(

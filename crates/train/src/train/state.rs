@@ -77,9 +77,8 @@ fn new_encoder_crop(
         camera(&encoder[1])?,
         camera(&encoder[2])?,
     ];
-    // The template's +y in the world: column 1 of its row-major rotation.
-    let r = placed.fit.rotation;
-    let up = glam::DVec3::new(r[0][1], r[1][1], r[2][1]);
+    // The template's +y in the world (the rotation is stored row major).
+    let up = glam::DMat3::from_cols_array_2d(&placed.fit.rotation).transpose() * glam::DVec3::Y;
     let head = head_points(&placed.mesh, up);
     EncoderCrop::new(
         opts.encoder_crop.unwrap_or(DEFAULT_ENCODER_CROP),
@@ -443,7 +442,7 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
         bail!(
             "the run in {} cuts its encoder views as `{}`, not `{}`: a resume keeps the model (leave --encoder-crop out)",
             out.display(),
-            info.encoder_crop.name(),
+            info.encoder_crop.kind().name(),
             k.name()
         );
     }
