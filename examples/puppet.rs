@@ -406,6 +406,7 @@ fn run_window(args: &PuppetArgs) -> Result<(), String> {
             path: path.clone(),
             shown_for: 0,
             asked: false,
+            black: 0,
         })
         .add_systems(Last, screenshot_when_decoded);
     }
@@ -423,6 +424,8 @@ struct ScreenshotTo {
     /// Frames the window has shown a decoded avatar for.
     shown_for: u32,
     asked: bool,
+    /// Screenshots that came back entirely black and were taken again.
+    black: u32,
 }
 
 /// Frames a decoded avatar is shown before the screenshot: the window's
@@ -430,10 +433,19 @@ struct ScreenshotTo {
 #[cfg(feature = "window")]
 const SCREENSHOT_AFTER_FRAMES: u32 = 10;
 
+/// Entirely black screenshots taken again before one is written as it is:
+/// on a slow machine under Xvfb the window had still presented nothing
+/// [`SCREENSHOT_AFTER_FRAMES`] frames after the first decoded one (a sky is
+/// never all zeros, so a black picture is one the window has not shown yet).
+#[cfg(feature = "window")]
+const BLACK_SCREENSHOT_RETRIES: u32 = 20;
+
 /// Once the avatar has shown decoded frames for
 /// [`SCREENSHOT_AFTER_FRAMES`] frames (the clip plays on, so its inputs
 /// keep changing), asks for a screenshot of the window; its observer
-/// writes it and exits the app.
+/// writes it and exits the app, or, while the picture is entirely black,
+/// asks again after as many frames (at most [`BLACK_SCREENSHOT_RETRIES`]
+/// times).
 #[cfg(feature = "window")]
 fn screenshot_when_decoded(
     mut commands: Commands,
@@ -451,24 +463,36 @@ fn screenshot_when_decoded(
     to.asked = true;
     let path = to.path.clone();
     commands.spawn(Screenshot::primary_window()).observe(
-        move |shot: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
-            let written = shot
+        move |shot: On<ScreenshotCaptured>,
+              mut exit: MessageWriter<AppExit>,
+              mut to: ResMut<ScreenshotTo>| {
+            let picture = shot
                 .image
                 .clone()
                 .try_into_dynamic()
-                .map_err(|e| e.to_string())
-                .and_then(|img| {
-                    let tmp = path.with_extension("png.tmp");
-                    img.to_rgb8()
-                        .save_with_format(
-                            &tmp,
-                            bevy::image::ImageFormat::Png
-                                .as_image_crate_format()
-                                .expect("png"),
-                        )
-                        .map_err(|e| e.to_string())?;
-                    std::fs::rename(&tmp, &path).map_err(|e| e.to_string())
-                });
+                .map(|img| img.to_rgb8())
+                .map_err(|e| e.to_string());
+            let all_black = picture
+                .as_ref()
+                .is_ok_and(|rgb| rgb.as_raw().iter().all(|&c| c == 0));
+            if all_black && to.black < BLACK_SCREENSHOT_RETRIES {
+                to.black += 1;
+                eprintln!("{NAME}: the screenshot came back black (the window has shown nothing yet); taking it again");
+                to.shown_for = 0;
+                to.asked = false;
+                return;
+            }
+            let written = picture.and_then(|rgb| {
+                let tmp = path.with_extension("png.tmp");
+                rgb.save_with_format(
+                    &tmp,
+                    bevy::image::ImageFormat::Png
+                        .as_image_crate_format()
+                        .expect("png"),
+                )
+                .map_err(|e| e.to_string())?;
+                std::fs::rename(&tmp, &path).map_err(|e| e.to_string())
+            });
             match written {
                 Ok(()) => {
                     println!("screenshot {}", path.display());
