@@ -2,12 +2,16 @@
 //! positivity=W` logs and weighs the light-positivity term, and
 //! `--ambient-fade F` records its fade in run.json, fades the ambient term
 //! over the run, and a checkpoint past the fade opens (eval, export) with
-//! the term gone; a fraction outside [0, 1] is refused by name.
+//! the term gone; a fraction outside [0, 1] is refused by name. A run
+//! records how many single lights the positivity term draws a step (one
+//! for new runs) and keeps it; a run.json without it (written before the
+//! choice) draws two, and a count outside 1 to the run's lights is
+//! refused by name.
 
 mod common;
 
 use burn::prelude::Device;
-use common::{err, fit, make_dataset, tmp};
+use common::{err, fit, fit_args, make_dataset, tmp};
 
 #[test]
 fn positivity_is_logged_and_the_ambient_term_fades_out() {
@@ -66,4 +70,90 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
     // A run that cannot start leaves nothing behind: the folder takes a new one.
     assert!(!bad.join("template.glb").exists() && !bad.join("run.json").exists());
     fit(&data, &bad, 1, &["--preview-every", "0"]);
+}
+
+/// `RUN/losses.csv`'s rows after the header.
+fn loss_rows(run: &std::path::Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(run.join("losses.csv")).unwrap();
+    csv.lines().skip(1).map(str::to_string).collect()
+}
+
+/// Rewrites `RUN/run.json`'s `positivity_lights` (removed for `None`).
+fn set_positivity_lights(run: &std::path::Path, lights: Option<usize>) {
+    let path = run.join("run.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let obj = v.as_object_mut().unwrap();
+    match lights {
+        Some(n) => obj.insert("positivity_lights".into(), n.into()),
+        None => obj.remove("positivity_lights"),
+    };
+    std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
+    let data = make_dataset(&tmp("data-poslights"), 4, common::N_LIGHTS, false);
+    // The schedule over the whole 4 iterations, so a run stopped at 2
+    // resumes into the same one.
+    let args = [
+        "--weight",
+        "positivity=1",
+        "--warmup",
+        "1",
+        "--lr-decay-iters",
+        "4",
+        "--preview-every",
+        "0",
+    ];
+    let new = tmp("run-poslights-new");
+    fit(&data, &new, 4, &args);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(new.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        info["positivity_lights"],
+        travatar_train::train::objective::POSITIVITY_LIGHTS
+    );
+    assert_eq!(info["positivity_lights"], 1);
+    // The same run stopped at 2 and resumed to 4 as a run written before the
+    // choice (no field), and as one that says 2: alike, and unlike the
+    // one-light run from iteration 2 on.
+    let resumed = |name: &str, lights: Option<usize>| {
+        let run = tmp(name);
+        fit(&data, &run, 2, &args);
+        set_positivity_lights(&run, lights);
+        fit(
+            &data,
+            &run,
+            4,
+            &["--resume", "--warmup", "1", "--preview-every", "0"],
+        );
+        (loss_rows(&run), run)
+    };
+    let (old, _) = resumed("run-poslights-old", None);
+    let (two, _) = resumed("run-poslights-two", Some(2));
+    let one = loss_rows(&new);
+    assert_eq!(old, two, "a run.json without the field draws two lights");
+    assert_eq!(
+        old[..2],
+        one[..2],
+        "the first two iterations are the same run"
+    );
+    assert_ne!(old[2..], one[2..], "two lights a step train differently");
+    let (again, run) = resumed("run-poslights-one", Some(1));
+    assert_eq!(again, one, "the recorded one light resumes exactly");
+    // A count the run cannot draw is refused by name.
+    for bad in [0, common::N_LIGHTS + 1] {
+        set_positivity_lights(&run, Some(bad));
+        let mut a = fit_args(&data, &run, "5");
+        a.push("--resume");
+        let e = err(&a);
+        assert!(
+            e.contains(&format!(
+                "run.json: positivity_lights {bad}: expected 1 to {}",
+                common::N_LIGHTS
+            )),
+            "{e}"
+        );
+    }
 }

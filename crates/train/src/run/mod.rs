@@ -191,6 +191,11 @@ pub struct RunInfo {
     /// before the choice: each image's centred square).
     #[serde(default)]
     pub encoder_crop: EncoderCrop,
+    /// Single lights drawn per step for the light-positivity term
+    /// (`crate::loss::positivity`; absent in runs written before the
+    /// choice: 2).
+    #[serde(default = "two_positivity_lights")]
+    pub positivity_lights: usize,
     /// The fade of the appearance decoder's ambient term (absent in runs
     /// written before it: the term stays; [`ambient`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -215,6 +220,10 @@ pub const RUN_VERSION: u32 = 1;
 
 fn one_view() -> usize {
     1
+}
+
+fn two_positivity_lights() -> usize {
+    2
 }
 
 /// Whether a run may render `views` training cameras per decoded frame
@@ -249,6 +258,14 @@ impl RunInfo {
                 path.display(),
                 info.views_per_frame,
                 info.train_cameras.len()
+            );
+        }
+        if !(1..=info.config.n_lights).contains(&info.positivity_lights) {
+            anyhow::bail!(
+                "{}: positivity_lights {}: expected 1 to {} (the run's lights)",
+                path.display(),
+                info.positivity_lights,
+                info.config.n_lights
             );
         }
         Ok(info)

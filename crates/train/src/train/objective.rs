@@ -61,9 +61,11 @@ impl StepLog {
 /// units; the paper gives none).
 pub const LCL_WEIGHT: f64 = 1.0;
 
-/// Single lights drawn per step for the light-positivity term
-/// ([`crate::loss::positivity`]).
-pub const POSITIVITY_LIGHTS: usize = 2;
+/// Single lights a new run draws per step for the light-positivity term
+/// ([`crate::loss::positivity`]; recorded as `RunInfo::positivity_lights`).
+/// One, not two: the term's expectation is the same, and a step costs 29 %
+/// less (docs/fidelity.md, "Positivity with one light a step").
+pub const POSITIVITY_LIGHTS: usize = 1;
 
 /// The default patch side for images of `w x h`: the largest power of two
 /// at most half the smaller side, capped at 64; 0 (no patches) below 16.
@@ -108,6 +110,8 @@ pub struct Objective {
     view_frame: ViewFrame,
     /// Consecutive batch items that are views of one decoded frame (run.json).
     views_per_frame: usize,
+    /// Single lights drawn per step for the positivity term (run.json).
+    positivity_lights: usize,
     /// Raw radiance to the recorded 0..255 units (255 x the training
     /// cameras' mean gain), for the lighting-consistency term.
     radiance_scale: f32,
@@ -262,6 +266,7 @@ impl Objective {
             sampling: info.sampling,
             view_frame: info.view_frame,
             views_per_frame: info.views_per_frame,
+            positivity_lights: info.positivity_lights,
             radiance_scale,
             teacher: None,
             res: c.encoder_res,
@@ -479,7 +484,7 @@ impl Objective {
                 .view_frame
                 .decoder_view(step_inputs.1.clone(), out.motion.rotation.clone().detach());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(batch.ray_seed ^ 0x905);
-            let lights: Vec<usize> = (0..POSITIVITY_LIGHTS)
+            let lights: Vec<usize> = (0..self.positivity_lights)
                 .map(|_| rng.random_range(0..nl))
                 .collect();
             let l = light_positivity(

@@ -14,6 +14,7 @@ use travatar_core::primitives::{PrimitiveLayout, spacing_factors};
 use super::model_init::{
     init_base_scale, init_opacity, materialised_on, template_tensor, zero_pose_head,
 };
+use super::objective::POSITIVITY_LIGHTS;
 use super::teacher;
 use super::{CREATED_BY, DEFAULT_BASE_SCALE, DEFAULT_ENCODER_CROP, FitOptions, Variant, init};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
@@ -275,6 +276,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
         views_per_frame,
         encoder_crop,
+        positivity_lights: POSITIVITY_LIGHTS,
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
