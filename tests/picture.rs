@@ -56,6 +56,7 @@ fn package() -> (PathBuf, PathBuf) {
         base_scale: None,
         l1_rays: L1Rays::All,
         views_per_frame: None,
+        positivity_lights: None,
         view_frame: ViewFrame::Head,
         resume: false,
         teacher: None,

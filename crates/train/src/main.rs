@@ -112,6 +112,10 @@ enum Command {
         /// runs before this option did).
         #[arg(long, default_value_t = 0.0)]
         ambient_fade: f64,
+        /// Single lights a new run's positivity term (--weight positivity=W)
+        /// draws a step (default 1; runs before this option drew 2).
+        #[arg(long)]
+        positivity_lights: Option<usize>,
         /// Continue the run in --out exactly where its checkpoint stopped.
         #[arg(long)]
         resume: bool,
@@ -333,6 +337,7 @@ fn run() -> anyhow::Result<i32> {
             lr_schedule,
             lr_decay_iters,
             ambient_fade,
+            positivity_lights,
             ray_focus,
             encoder_res,
             encoder_crop,
@@ -384,6 +389,7 @@ fn run() -> anyhow::Result<i32> {
                 lr_schedule,
                 lr_decay_iters,
                 ambient_fade,
+                positivity_lights,
                 ray_focus,
                 encoder_res,
                 encoder_crop,

@@ -562,15 +562,13 @@ fn a_run_with_several_views_per_frame_resumes_exactly_and_keeps_its_choice() {
     );
     std::fs::write(&json, good).unwrap();
     for n in ["6", "0"] {
-        let bad = tmp(&format!("run-vpf-bad{n}"));
-        let mut a = common::fit_args(&data, &bad, "1");
-        a.extend(["--views-per-frame", n]);
-        let e = err(&a);
-        assert!(
-            e.contains(&format!("--views-per-frame {n}: expected 1 to 5")),
-            "{e}"
+        common::new_run_refused(
+            &data,
+            &format!("run-vpf-bad{n}"),
+            "--views-per-frame",
+            n,
+            &format!("--views-per-frame {n}: expected 1 to 5"),
         );
-        assert!(!bad.join("run.json").exists());
     }
 }
 

@@ -4,9 +4,10 @@
 //! over the run, and a checkpoint past the fade opens (eval, export) with
 //! the term gone; a fraction outside [0, 1] is refused by name. A run
 //! records how many single lights the positivity term draws a step (one
-//! for new runs) and keeps it; a run.json without it (written before the
-//! choice) draws two, and a count outside 1 to the run's lights is
-//! refused by name.
+//! for new runs, `--positivity-lights N` another count) and keeps it; a
+//! run.json without it (written before the choice) draws two, and a count
+//! outside 1 to the run's lights is refused by name, in run.json and on
+//! the command line, as is a resume asking for another count.
 
 mod common;
 
@@ -78,6 +79,11 @@ fn loss_rows(run: &std::path::Path) -> Vec<String> {
     csv.lines().skip(1).map(str::to_string).collect()
 }
 
+/// `RUN/run.json`.
+fn run_info(run: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()
+}
+
 /// Rewrites `RUN/run.json`'s `positivity_lights` (removed for `None`).
 fn set_positivity_lights(run: &std::path::Path, lights: Option<usize>) {
     let path = run.join("run.json");
@@ -108,8 +114,7 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
     ];
     let new = tmp("run-poslights-new");
     fit(&data, &new, 4, &args);
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(new.join("run.json")).unwrap()).unwrap();
+    let info = run_info(&new);
     assert_eq!(
         info["positivity_lights"],
         travatar_train::train::objective::POSITIVITY_LIGHTS
@@ -142,6 +147,40 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
     assert_ne!(old[2..], one[2..], "two lights a step train differently");
     let (again, run) = resumed("run-poslights-one", Some(1));
     assert_eq!(again, one, "the recorded one light resumes exactly");
+    // `--positivity-lights 2` gives a new run the old runs' draw from its
+    // first iteration on, and its resume keeps it.
+    let flag = tmp("run-poslights-flag");
+    let mut two_args = args.to_vec();
+    two_args.extend(["--positivity-lights", "2"]);
+    fit(&data, &flag, 4, &two_args);
+    assert_eq!(run_info(&flag)["positivity_lights"], 2);
+    assert_ne!(loss_rows(&flag)[0], one[0], "two lights from iteration 0");
+    let parts = tmp("run-poslights-flag-parts");
+    fit(&data, &parts, 2, &two_args);
+    fit(
+        &data,
+        &parts,
+        4,
+        &["--resume", "--warmup", "1", "--preview-every", "0"],
+    );
+    assert_eq!(
+        loss_rows(&parts),
+        loss_rows(&flag),
+        "the resume keeps two lights"
+    );
+    let mut other = fit_args(&data, &flag, "5");
+    other.extend(["--resume", "--positivity-lights", "1"]);
+    let e = err(&other);
+    assert!(e.contains("draws 2 positivity lights a step, not 1"), "{e}");
+    for bad in ["0", "17"] {
+        common::new_run_refused(
+            &data,
+            &format!("run-poslights-bad{bad}"),
+            "--positivity-lights",
+            bad,
+            &format!("--positivity-lights {bad}: expected 1 to 16"),
+        );
+    }
     // A count the run cannot draw is refused by name.
     for bad in [0, common::N_LIGHTS + 1] {
         set_positivity_lights(&run, Some(bad));

@@ -111,6 +111,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             base_scale: None,
             l1_rays: L1Rays::All,
             views_per_frame: Some(opts.views_per_frame),
+            positivity_lights: None,
             view_frame: ViewFrame::Head,
             resume,
             teacher: None,

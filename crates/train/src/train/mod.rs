@@ -108,6 +108,10 @@ pub struct FitOptions {
     /// A new run's training cameras per decoded frame (`None`: 1; a resume
     /// must give the run's or none).
     pub views_per_frame: Option<usize>,
+    /// Single lights a new run's positivity term draws a step (`None`:
+    /// [`objective::POSITIVITY_LIGHTS`]; a resume must give the run's or
+    /// none).
+    pub positivity_lights: Option<usize>,
     /// The frame of a new run's view direction.
     pub view_frame: crate::model::ViewFrame,
     /// Continue the run in `out`.

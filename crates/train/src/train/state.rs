@@ -247,6 +247,13 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
             train.len()
         );
     }
+    let positivity_lights = opts.positivity_lights.unwrap_or(POSITIVITY_LIGHTS);
+    if !(1..=config.n_lights).contains(&positivity_lights) {
+        bail!(
+            "--positivity-lights {positivity_lights}: expected 1 to {} (the dataset's lights)",
+            config.n_lights
+        );
+    }
     let front = ds.rig().camera(&encoder[0]).unwrap();
     let placed = init::place_template(ds, mesh, source, front)?;
     let encoder_crop = new_encoder_crop(opts, ds, &encoder, &placed)?;
@@ -276,7 +283,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
         views_per_frame,
         encoder_crop,
-        positivity_lights: POSITIVITY_LIGHTS,
+        positivity_lights,
         ambient_fade: ambient_fade(opts)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
@@ -465,6 +472,15 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             "the run in {} renders {} views per decoded frame, not {v}: an exact resume keeps its batches (leave --views-per-frame out)",
             out.display(),
             info.views_per_frame
+        );
+    }
+    if let Some(n) = opts.positivity_lights
+        && n != info.positivity_lights
+    {
+        bail!(
+            "the run in {} draws {} positivity lights a step, not {n}: an exact resume keeps its loss (leave --positivity-lights out)",
+            out.display(),
+            info.positivity_lights
         );
     }
     if info.preset != opts.preset || info.variant != opts.variant.name() {

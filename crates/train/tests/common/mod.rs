@@ -312,3 +312,14 @@ pub fn fit_args<'a>(data: &'a Path, out: &'a Path, iters: &'a str) -> Vec<&'a st
         "0",
     ]
 }
+
+/// A new tiny-preset run of `data` given `flag value` is refused with an
+/// error containing `want`, and leaves no run.json behind.
+pub fn new_run_refused(data: &Path, name: &str, flag: &str, value: &str, want: &str) {
+    let out = tmp(name);
+    let mut a = fit_args(data, &out, "1");
+    a.extend([flag, value]);
+    let e = err(&a);
+    assert!(e.contains(want), "{e}");
+    assert!(!out.join("run.json").exists());
+}
