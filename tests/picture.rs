@@ -46,7 +46,7 @@ fn package() -> (PathBuf, PathBuf) {
         iters: 4,
         lr: None,
         weights: Vec::new(),
-        warmup: 0,
+        warmup: Some(0),
         lr_schedule: ScheduleKind::Cosine,
         lr_decay_iters: None,
         ambient_fade: 0.0,

@@ -36,6 +36,10 @@ struct Cli {
     command: Command,
 }
 
+#[expect(
+    clippy::large_enum_variant,
+    reason = "parsed once at start-up: `Fit`'s many options cost nothing there"
+)]
 #[derive(Subcommand)]
 enum Command {
     /// Fits a model to a dataset; writes the run folder (run.json, template.glb,
@@ -61,10 +65,11 @@ enum Command {
         /// laplacian, prim_rt, volume, kld, pose, positivity); repeatable; new runs only.
         #[arg(long = "weight", value_name = "NAME=VALUE")]
         weights: Vec<String>,
-        /// Iterations at the start in which only the appearance, colour
-        /// calibration and background learn (geometry frozen).
-        #[arg(long, default_value_t = 300)]
-        warmup: u64,
+        /// Iterations at the start of a new run in which only the appearance,
+        /// colour calibration and background learn (geometry frozen; default
+        /// 300; a resume keeps the run's).
+        #[arg(long)]
+        warmup: Option<u64>,
         /// Learning-rate schedule of a new run: cosine from --lr to a tenth of it
         /// over --iters, or constant (a resume keeps the run's).
         #[arg(long, value_enum, default_value_t = ScheduleKind::Cosine)]

@@ -810,3 +810,48 @@ fn a_device_that_cannot_start_is_refused_before_a_run_is_written() {
     }
     assert!(!out.exists(), "a run folder was made for a refused device");
 }
+
+#[test]
+fn a_resume_keeps_the_warm_up_its_run_recorded() {
+    let data = make_dataset(&tmp("data-warm"), 3, common::N_LIGHTS, false);
+    // The warm-up ends inside the resumed part, so a resume that took the
+    // default (300) would keep the geometry frozen.
+    let args = [
+        "--warmup",
+        "3",
+        "--lr-decay-iters",
+        "5",
+        "--preview-every",
+        "0",
+    ];
+    let whole = tmp("run-warm-whole");
+    fit(&data, &whole, 5, &args);
+    assert_eq!(run_json(&whole)["warmup"], 3);
+    let parts = tmp("run-warm-parts");
+    fit(&data, &parts, 2, &args);
+    fit(&data, &parts, 5, &["--resume", "--preview-every", "0"]);
+    assert_eq!(
+        csv_rows(&whole),
+        csv_rows(&parts),
+        "a resume without --warmup differs"
+    );
+    let mut again = common::fit_args(&data, &parts, "6");
+    again.extend(["--resume", "--warmup", "4"]);
+    let e = err(&again);
+    assert!(e.contains("warms up for 3 iterations, not 4"), "{e}");
+    // A run.json written before the warm-up was recorded takes --warmup's,
+    // as such runs did.
+    let old = tmp("run-warm-old");
+    fit(&data, &old, 2, &args);
+    let json = old.join("run.json");
+    let mut v = run_json(&old);
+    v.as_object_mut().unwrap().remove("warmup");
+    std::fs::write(&json, serde_json::to_string(&v).unwrap()).unwrap();
+    fit(
+        &data,
+        &old,
+        5,
+        &["--resume", "--warmup", "3", "--preview-every", "0"],
+    );
+    assert_eq!(csv_rows(&whole), csv_rows(&old));
+}

@@ -191,6 +191,10 @@ pub struct RunInfo {
     /// before the choice: each image's centred square).
     #[serde(default)]
     pub encoder_crop: EncoderCrop,
+    /// The appearance warm-up's iterations (`fit --warmup`; absent in runs
+    /// written before it was recorded: a resume takes `--warmup`'s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warmup: Option<u64>,
     /// Single lights drawn per step for the light-positivity term
     /// (`crate::loss::positivity`; absent in runs written before the
     /// choice: 2).

@@ -101,7 +101,7 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
             iters,
             lr: None,
             weights: Vec::new(),
-            warmup: 0,
+            warmup: Some(0),
             lr_schedule: ScheduleKind::Constant,
             lr_decay_iters: None,
             ambient_fade: 0.0,

@@ -64,6 +64,10 @@ pub const DEFAULT_BASE_SCALE: crate::model::BaseScale = crate::model::BaseScale:
 /// cameras with each of three seeds on the small preset (docs/fidelity.md).
 pub const DEFAULT_ENCODER_CROP: crate::encoder_crop::CropKind = crate::encoder_crop::CropKind::Head;
 
+/// A new run's appearance warm-up when `fit --warmup` is not given
+/// ([`FitOptions::warmup`]).
+pub const DEFAULT_WARMUP: u64 = 300;
+
 /// Options of [`fit`].
 #[derive(Clone, Debug)]
 pub struct FitOptions {
@@ -85,7 +89,9 @@ pub struct FitOptions {
     /// the starting grey colours, the photometric gradient of the geometry
     /// is noise, which Adam turns into lr-sized steps that move the head off
     /// the subject and make it transparent (measured on the small preset).
-    pub warmup: u64,
+    /// `None`: [`DEFAULT_WARMUP`] for a new run; a resume keeps the run's
+    /// (and must give it or none).
+    pub warmup: Option<u64>,
     /// The learning-rate schedule of a new run (a resume keeps the run's).
     pub lr_schedule: ScheduleKind,
     /// The iterations a new run's cosine schedule spans (`None`: `iters`).
@@ -261,7 +267,9 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
         indicatif::ProgressBar::hidden()
     };
     let lr = info.config.lr;
-    // Appearance warm-up: only colours, calibration and background learn.
+    // Appearance warm-up: only colours, calibration and background learn
+    // (a run written before run.json recorded it takes --warmup's).
+    let warmup = info.warmup.or(opts.warmup).unwrap_or(DEFAULT_WARMUP);
     let warm_ids: Vec<burn::module::ParamId> = [
         burn::module::list_param_ids(&model.appearance),
         burn::module::list_param_ids(&model.calibration),
@@ -309,7 +317,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitReport> {
             r => r?,
         };
         let grads = crate::profile::timed("backward", &device, || {
-            if it < opts.warmup {
+            if it < warmup {
                 let mut g = loss.backward();
                 GradientsParams::from_params(&mut g, &model, &warm_ids)
             } else {

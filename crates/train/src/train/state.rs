@@ -16,7 +16,9 @@ use super::model_init::{
 };
 use super::objective::POSITIVITY_LIGHTS;
 use super::teacher;
-use super::{CREATED_BY, DEFAULT_BASE_SCALE, DEFAULT_ENCODER_CROP, FitOptions, Variant, init};
+use super::{
+    CREATED_BY, DEFAULT_BASE_SCALE, DEFAULT_ENCODER_CROP, DEFAULT_WARMUP, FitOptions, Variant, init,
+};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, RngState};
 use crate::data;
 use crate::encoder_crop::{EncoderCrop, head_points};
@@ -44,7 +46,7 @@ fn avatar_for(opts: &FitOptions, ds: &Dataset, n_mesh: usize) -> Result<AvatarCo
 }
 
 /// The ambient fade a new run asks for (`--ambient-fade`), checked.
-fn ambient_fade(opts: &FitOptions) -> Result<Option<AmbientFade>> {
+fn ambient_fade(opts: &FitOptions, warmup: u64) -> Result<Option<AmbientFade>> {
     let f = opts.ambient_fade;
     if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
         bail!("--ambient-fade {f}: expected a fraction of --iters in [0, 1] (0: keep the term)");
@@ -52,11 +54,8 @@ fn ambient_fade(opts: &FitOptions) -> Result<Option<AmbientFade>> {
     if f == 0.0 {
         return Ok(None);
     }
-    let to = ((f * opts.iters as f64).round() as u64).max(opts.warmup + 1);
-    Ok(Some(AmbientFade {
-        from: opts.warmup,
-        to,
-    }))
+    let to = ((f * opts.iters as f64).round() as u64).max(warmup + 1);
+    Ok(Some(AmbientFade { from: warmup, to }))
 }
 
 /// The encoder crop a new run asks for (`--encoder-crop`): the head's
@@ -247,6 +246,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
             train.len()
         );
     }
+    let warmup = opts.warmup.unwrap_or(DEFAULT_WARMUP);
     let positivity_lights = opts.positivity_lights.unwrap_or(POSITIVITY_LIGHTS);
     if !(1..=config.n_lights).contains(&positivity_lights) {
         bail!(
@@ -283,8 +283,9 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
         base_scale: opts.base_scale.unwrap_or(DEFAULT_BASE_SCALE),
         views_per_frame,
         encoder_crop,
+        warmup: Some(warmup),
         positivity_lights,
-        ambient_fade: ambient_fade(opts)?,
+        ambient_fade: ambient_fade(opts, warmup)?,
     };
     let (info, teacher) = with_teacher(opts, info, ds, device)?;
     // The model before the run's files: a run that cannot start leaves none.
@@ -472,6 +473,14 @@ pub fn resume_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<Ru
             "the run in {} renders {} views per decoded frame, not {v}: an exact resume keeps its batches (leave --views-per-frame out)",
             out.display(),
             info.views_per_frame
+        );
+    }
+    if let (Some(w), Some(r)) = (opts.warmup, info.warmup)
+        && w != r
+    {
+        bail!(
+            "the run in {} warms up for {r} iterations, not {w}: an exact resume keeps its warm-up (leave --warmup out)",
+            out.display()
         );
     }
     if let Some(n) = opts.positivity_lights
