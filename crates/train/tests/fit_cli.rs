@@ -7,15 +7,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{err, fit, make_dataset, ok, run, tmp};
-
-fn csv_rows(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("losses.csv"))
-        .unwrap()
-        .lines()
-        .map(str::to_string)
-        .collect()
-}
+use common::{csv_rows, err, fit, make_dataset, ok, run, run_json, tmp};
 
 fn column(rows: &[String], name: &str) -> Vec<f64> {
     let h: Vec<&str> = rows[0].split(',').collect();
@@ -403,11 +395,6 @@ fn a_new_run_cuts_its_encoder_views_around_the_head_unless_asked_not_to() {
     let e = err(&["eval", "--run", o, "--data", d, "--quiet"]);
     let cam = info["encoder_cameras"][1].as_str().unwrap();
     assert!(e.contains("encoder_crop box 1") && e.contains(cam), "{e}");
-}
-
-/// The run.json of the run in `run`.
-fn run_json(run: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()
 }
 
 /// The transform decoder's `dscale` channels of the run in `run` at `z = 0`,
@@ -843,10 +830,9 @@ fn a_resume_keeps_the_warm_up_its_run_recorded() {
     // as such runs did.
     let old = tmp("run-warm-old");
     fit(&data, &old, 2, &args);
-    let json = old.join("run.json");
-    let mut v = run_json(&old);
-    v.as_object_mut().unwrap().remove("warmup");
-    std::fs::write(&json, serde_json::to_string(&v).unwrap()).unwrap();
+    common::edit_run_json(&old, |v| {
+        v.remove("warmup");
+    });
     fit(
         &data,
         &old,

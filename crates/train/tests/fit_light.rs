@@ -12,7 +12,7 @@
 mod common;
 
 use burn::prelude::Device;
-use common::{err, fit, fit_args, make_dataset, tmp};
+use common::{csv_rows, err, fit, fit_args, make_dataset, run_json, tmp};
 
 #[test]
 fn positivity_is_logged_and_the_ambient_term_fades_out() {
@@ -42,8 +42,7 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
         let v: f64 = r.split(',').nth(k).unwrap().parse().unwrap();
         assert!(v.is_finite() && v >= 0.0, "positivity {v} in {r}");
     }
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let info = run_json(&out);
     assert_eq!(info["ambient_fade"]["from"], 1);
     assert_eq!(info["ambient_fade"]["to"], 3);
     assert_eq!(info["config"]["loss"]["positivity"], 1.0);
@@ -73,28 +72,14 @@ fn positivity_is_logged_and_the_ambient_term_fades_out() {
     fit(&data, &bad, 1, &["--preview-every", "0"]);
 }
 
-/// `RUN/losses.csv`'s rows after the header.
-fn loss_rows(run: &std::path::Path) -> Vec<String> {
-    let csv = std::fs::read_to_string(run.join("losses.csv")).unwrap();
-    csv.lines().skip(1).map(str::to_string).collect()
-}
-
-/// `RUN/run.json`.
-fn run_info(run: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()
-}
-
-/// Rewrites `RUN/run.json`'s `positivity_lights` (removed for `None`).
+/// Sets `RUN/run.json`'s `positivity_lights` (removes it for `None`).
 fn set_positivity_lights(run: &std::path::Path, lights: Option<usize>) {
-    let path = run.join("run.json");
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let obj = v.as_object_mut().unwrap();
-    match lights {
-        Some(n) => obj.insert("positivity_lights".into(), n.into()),
-        None => obj.remove("positivity_lights"),
-    };
-    std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+    common::edit_run_json(run, |v| {
+        match lights {
+            Some(n) => v.insert("positivity_lights".into(), n.into()),
+            None => v.remove("positivity_lights"),
+        };
+    });
 }
 
 #[test]
@@ -114,7 +99,7 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
     ];
     let new = tmp("run-poslights-new");
     fit(&data, &new, 4, &args);
-    let info = run_info(&new);
+    let info = run_json(&new);
     assert_eq!(
         info["positivity_lights"],
         travatar_train::train::objective::POSITIVITY_LIGHTS
@@ -133,11 +118,11 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
             4,
             &["--resume", "--warmup", "1", "--preview-every", "0"],
         );
-        (loss_rows(&run), run)
+        (csv_rows(&run), run)
     };
     let (old, _) = resumed("run-poslights-old", None);
     let (two, _) = resumed("run-poslights-two", Some(2));
-    let one = loss_rows(&new);
+    let one = csv_rows(&new);
     assert_eq!(old, two, "a run.json without the field draws two lights");
     assert_eq!(
         old[..2],
@@ -153,8 +138,8 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
     let mut two_args = args.to_vec();
     two_args.extend(["--positivity-lights", "2"]);
     fit(&data, &flag, 4, &two_args);
-    assert_eq!(run_info(&flag)["positivity_lights"], 2);
-    assert_ne!(loss_rows(&flag)[0], one[0], "two lights from iteration 0");
+    assert_eq!(run_json(&flag)["positivity_lights"], 2);
+    assert_ne!(csv_rows(&flag)[1], one[1], "two lights from iteration 0");
     let parts = tmp("run-poslights-flag-parts");
     fit(&data, &parts, 2, &two_args);
     fit(
@@ -164,8 +149,8 @@ fn a_run_keeps_the_positivity_lights_it_recorded_and_old_runs_draw_two() {
         &["--resume", "--warmup", "1", "--preview-every", "0"],
     );
     assert_eq!(
-        loss_rows(&parts),
-        loss_rows(&flag),
+        csv_rows(&parts),
+        csv_rows(&flag),
         "the resume keeps two lights"
     );
     let mut other = fit_args(&data, &flag, "5");

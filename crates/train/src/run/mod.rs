@@ -230,6 +230,12 @@ fn two_positivity_lights() -> usize {
     2
 }
 
+/// Whether a run with `n_lights` lights may draw `lights` single lights a
+/// step for its positivity term: 1 to `n_lights`.
+pub fn valid_positivity_lights(lights: usize, n_lights: usize) -> bool {
+    (1..=n_lights).contains(&lights)
+}
+
 /// Whether a run may render `views` training cameras per decoded frame
 /// with `train_cameras` of them: 1 to `train_cameras`.
 pub fn valid_views_per_frame(views: usize, train_cameras: usize) -> bool {
@@ -264,7 +270,7 @@ impl RunInfo {
                 info.train_cameras.len()
             );
         }
-        if !(1..=info.config.n_lights).contains(&info.positivity_lights) {
+        if !valid_positivity_lights(info.positivity_lights, info.config.n_lights) {
             anyhow::bail!(
                 "{}: positivity_lights {}: expected 1 to {} (the run's lights)",
                 path.display(),

@@ -54,7 +54,7 @@ fn ambient_fade(opts: &FitOptions, warmup: u64) -> Result<Option<AmbientFade>> {
     if f == 0.0 {
         return Ok(None);
     }
-    let to = ((f * opts.iters as f64).round() as u64).max(warmup + 1);
+    let to = ((f * opts.iters as f64).round() as u64).max(warmup.saturating_add(1));
     Ok(Some(AmbientFade { from: warmup, to }))
 }
 
@@ -248,7 +248,7 @@ pub fn new_run(opts: &FitOptions, ds: &Dataset, device: &Device) -> Result<RunSt
     }
     let warmup = opts.warmup.unwrap_or(DEFAULT_WARMUP);
     let positivity_lights = opts.positivity_lights.unwrap_or(POSITIVITY_LIGHTS);
-    if !(1..=config.n_lights).contains(&positivity_lights) {
+    if !crate::run::valid_positivity_lights(positivity_lights, config.n_lights) {
         bail!(
             "--positivity-lights {positivity_lights}: expected 1 to {} (the dataset's lights)",
             config.n_lights

@@ -323,3 +323,28 @@ pub fn new_run_refused(data: &Path, name: &str, flag: &str, value: &str, want: &
     assert!(e.contains(want), "{e}");
     assert!(!out.join("run.json").exists());
 }
+
+/// The lines of `RUN/losses.csv`, its header first.
+pub fn csv_rows(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("losses.csv"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+/// The run.json of the run in `run`.
+pub fn run_json(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).unwrap()).unwrap()
+}
+
+/// Rewrites the run.json of the run in `run` through `edit` (as a hand
+/// edit, or a run written before a field existed, would leave it).
+pub fn edit_run_json(
+    run: &Path,
+    edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>),
+) {
+    let mut v = run_json(run);
+    edit(v.as_object_mut().unwrap());
+    std::fs::write(run.join("run.json"), serde_json::to_string(&v).unwrap()).unwrap();
+}
